@@ -1,0 +1,79 @@
+"""The ``ocfn`` command line: one entry point, one sub-command module per package.
+
+Each sub-command lives beside the code it drives and exposes ``register(subparsers)``, which adds
+its parser and sets ``func`` to a handler ``(args) -> int``. Modules import their heavy
+dependencies (NumPy, OpenCV, Open3D) inside the handlers, so ``ocfn --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from inspection import __version__
+
+#: sub-command name -> module that registers it (order is the order of ``ocfn --help``)
+COMMANDS: dict[str, str] = {
+    "depth": "ocfn.cli",
+    "stage": "stage.cli",
+    "calibrate": "inspection.calibrate_cli",
+    "run": "inspection.run_cli",
+    "report": "reports.cli",
+}
+
+
+def _user_errors() -> tuple[type[BaseException], ...]:
+    """Exception classes that describe bad input or a device problem (printed, not traced)."""
+    classes: list[type[BaseException]] = []
+    for module, name in (
+        ("ocfn.errors", "OcfnError"),
+        ("stage.errors", "StageError"),
+        ("inspection.errors", "InspectionError"),
+        ("reports.errors", "ReportError"),
+    ):
+        try:
+            classes.append(getattr(importlib.import_module(module), name))
+        except (ModuleNotFoundError, AttributeError):
+            continue
+    return tuple(classes)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the ``ocfn`` parser with every registered sub-command."""
+    parser = argparse.ArgumentParser(
+        prog="ocfn",
+        description="OCFN Inspect: metrology with a binocular metalens 3D camera.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for module_name in COMMANDS.values():
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:  # DEV-ONLY: tolerated while packages are being built
+            if exc.name != module_name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``ocfn`` command line; returns the process exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    user_errors = _user_errors()
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("ocfn: interrupted", file=sys.stderr)
+        return 130
+    except user_errors as exc:  # bad input or a device fault: a message, not a traceback
+        print(f"ocfn {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""PDF acceptance reports and deviation maps, built from a finished run folder alone."""
