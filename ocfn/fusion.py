@@ -1,0 +1,318 @@
+"""Certainty-aware fusion of the stereo depth with a monocular relative depth (paper eq. 3–8).
+
+Stage one aligns the relative depth ``D_rel`` to the cleaned stereo depth ``D_abs`` with a
+linear model fitted over the ``N`` stereo pixels (eq. 3–4) and applies it everywhere (eq. 5).
+Stage two scores each stereo pixel by its agreement with the scaled prior,
+``C = 1 / (1 + |D_abs - D_scaled|)`` in mm, with ``C = 1`` where there is no stereo (eq. 6),
+smooths that map with a 9×9 Gaussian into the weight ``w`` (eq. 7) and blends
+``D_fused = w·D_scaled + (1 - w)·Interp(D_abs)`` (eq. 8).
+
+Three named modes choose the alignment of stage one; stage two is the same for all:
+
+``paper``
+    The paper's fit, exactly: ``D_abs ≈ a·D_rel + b`` by ordinary least squares (eq. 3–4).
+``inverse``
+    The fit in inverse-depth space, ``1/D_abs ≈ a·R + b`` with ``R`` the prior as inverse depth
+    (the prior itself when it predicts inverse depth, like Depth Anything; ``1/D_rel`` when it
+    predicts depth), and ``D_scaled = 1/(a·R + b)``. An affine-invariant inverse depth is exactly
+    affine in ``1/Z``; the depth-space fit is only approximately right over a narrow range.
+``robust``
+    The same model in the prior's own space (inverse depth for an inverse-depth prior, depth
+    otherwise), fitted by Huber-weighted iteratively reweighted least squares, so that stereo
+    mismatches do not pull the scale.
+
+Speed: eq. 8 needs ``Interp`` only where ``w < 1``, i.e. within 4 px of a stereo pixel that
+disagrees with the prior. ``w`` is computed as ``1 - G * (1 - C)`` (``G`` the Gaussian kernel,
+which sums to one), so it is exactly 1 wherever the 9×9 window holds no disagreeing stereo
+pixel, and the interpolation runs only on the other pixels.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ocfn.errors import FrameError, NoStereoMatchesError
+from ocfn.interpolate import fill_holes
+
+__all__ = [
+    "FUSION_MODES",
+    "DEFAULT_FUSION",
+    "GAUSSIAN_KSIZE",
+    "GAUSSIAN_SIGMA",
+    "ScaleFit",
+    "FusionResult",
+    "fit_scale",
+    "confidence_map",
+    "fusion_weight",
+    "fuse",
+]
+
+#: the named fusion modes (see the module docstring)
+FUSION_MODES: tuple[str, ...] = ("paper", "inverse", "robust")
+#: the default mode, chosen by ``benchmarks/fusion_modes.py`` (see ``docs/pipeline.md``)
+DEFAULT_FUSION = "robust"
+#: eq. 7: a 9×9 Gaussian; sigma is OpenCV's default for that size, 0.3·((9 - 1)/2 - 1) + 0.8
+GAUSSIAN_KSIZE = 9
+GAUSSIAN_SIGMA = 0.3 * ((GAUSSIAN_KSIZE - 1) * 0.5 - 1) + 0.8
+#: Huber tuning constant (95 % efficiency under Gaussian noise) and IRLS iterations
+_HUBER_K = 1.345
+_IRLS_ITERATIONS = 8
+#: the robust fit uses at most this many stereo pixels (an even, deterministic subsample)
+_ROBUST_MAX_POINTS = 1 << 18
+
+
+@dataclass(frozen=True)
+class ScaleFit:
+    """The alignment of a relative depth to the stereo depth (eq. 3–4).
+
+    ``space == "depth"``: ``D_scaled = a·x + b``; ``space == "inverse"``:
+    ``D_scaled = 1/(a·x + b)``, where ``x`` is the prior in the fit's space.
+    """
+
+    a: float
+    b: float
+    n: int
+    space: str = "depth"
+    robust: bool = False
+
+    def to_dict(self) -> dict:
+        """The fit as plain JSON values (``a``, ``b``, ``n``, ``space``, ``robust``)."""
+        return {"a": self.a, "b": self.b, "n": self.n, "space": self.space, "robust": self.robust}
+
+
+@dataclass
+class FusionResult:
+    """Output of :func:`fuse`: every intermediate of eq. 5–8, float32, mm where dimensional."""
+
+    depth: np.ndarray
+    scaled: np.ndarray
+    certainty: np.ndarray
+    weight: np.ndarray
+    fit: ScaleFit
+    timings_s: dict[str, float]
+    interp_fraction: float
+    warnings: list[str] = field(default_factory=list)
+
+
+def _linear_fit(
+    x: np.ndarray, y: np.ndarray, weights: np.ndarray | None = None
+) -> tuple[float, float]:
+    """Weighted least-squares line ``y ≈ a·x + b`` in float64 (eq. 3–4 when unweighted)."""
+    if weights is None:
+        x_mean = float(x.mean())
+        y_mean = float(y.mean())
+        dx = x - x_mean
+        sxx = float(np.dot(dx, dx))
+        sxy = float(np.dot(dx, y - y_mean))
+    else:
+        total = float(weights.sum())
+        x_mean = float(np.dot(weights, x)) / total
+        y_mean = float(np.dot(weights, y)) / total
+        dx = x - x_mean
+        wdx = weights * dx
+        sxx = float(np.dot(wdx, dx))
+        sxy = float(np.dot(wdx, y - y_mean))
+    if sxx <= 1e-12 * max(1.0, x_mean * x_mean) * x.size:
+        return 0.0, y_mean  # a constant prior carries no scale: D_scaled = mean stereo depth
+    a = sxy / sxx
+    return a, y_mean - a * x_mean
+
+
+def _huber_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Huber IRLS line fit; the scale of the residuals is re-estimated by the MAD each round."""
+    if x.size > _ROBUST_MAX_POINTS:
+        step = int(np.ceil(x.size / _ROBUST_MAX_POINTS))
+        x, y = x[::step], y[::step]
+    a, b = _linear_fit(x, y)
+    for _ in range(_IRLS_ITERATIONS):
+        residual = np.abs(y - (a * x + b))
+        scale = 1.4826 * float(np.median(residual))
+        if scale <= 0.0:
+            break
+        threshold = _HUBER_K * scale
+        weights = np.minimum(1.0, threshold / np.maximum(residual, 1e-300))
+        a_new, b_new = _linear_fit(x, y, weights)
+        converged = abs(a_new - a) <= 1e-9 * max(abs(a), 1e-12) and abs(b_new - b) <= 1e-9 * max(
+            abs(b), 1e-12
+        )
+        a, b = a_new, b_new
+        if converged:
+            break
+    return a, b
+
+
+def fit_scale(
+    relative: np.ndarray, stereo_depth: np.ndarray, *, space: str = "depth", robust: bool = False
+) -> ScaleFit:
+    """Fit the scale ``a`` and offset ``b`` of a relative depth over the stereo pixels (eq. 3–4).
+
+    Parameters
+    ----------
+    relative : ndarray, shape (H, W), float32
+        The prior ``x`` in the fit's space (depth-like for ``space="depth"``, inverse-depth-like
+        for ``space="inverse"``); finite everywhere.
+    stereo_depth : ndarray, shape (H, W), float32, mm
+        Cleaned stereo depth ``D_abs``, NaN where none.
+    space : {"depth", "inverse"}
+        Fit ``D_abs ≈ a·x + b`` (eq. 3–4) or ``1/D_abs ≈ a·x + b``.
+    robust : bool
+        Huber IRLS instead of ordinary least squares.
+
+    Returns
+    -------
+    ScaleFit
+    """
+    if space not in ("depth", "inverse"):
+        raise ValueError(f"space must be 'depth' or 'inverse', got {space!r}")
+    valid = np.isfinite(stereo_depth)
+    n = int(np.count_nonzero(valid))
+    if n == 0:
+        raise NoStereoMatchesError("no stereo pixel to fit the monocular scale to (N = 0)")
+    x = relative[valid].astype(np.float64)
+    y = stereo_depth[valid].astype(np.float64)
+    if space == "inverse":
+        y = 1.0 / y
+    a, b = _huber_fit(x, y) if robust else _linear_fit(x, y)
+    return ScaleFit(a=float(a), b=float(b), n=n, space=space, robust=robust)
+
+
+def apply_scale(prior: np.ndarray, fit: ScaleFit, *, far_mm: float) -> np.ndarray:
+    """``D_scaled`` (eq. 5, or its inverse-depth form), float32 mm; clipped to ``(0, far_mm]``."""
+    scaled = fit.a * prior.astype(np.float32) + np.float32(fit.b)
+    if fit.space == "inverse":
+        np.maximum(scaled, np.float32(1.0 / far_mm), out=scaled)
+        np.reciprocal(scaled, out=scaled)
+    return scaled.astype(np.float32, copy=False)
+
+
+def confidence_map(stereo_depth: np.ndarray, scaled: np.ndarray) -> np.ndarray:
+    """Certainty ``C = 1 / (1 + |D_abs - D_scaled|)`` (mm), 1 where there is no stereo (eq. 6)."""
+    certainty = np.abs(stereo_depth - scaled)
+    certainty += np.float32(1.0)
+    np.reciprocal(certainty, out=certainty)
+    certainty[~np.isfinite(stereo_depth)] = 1.0
+    return certainty
+
+
+def fusion_weight(certainty: np.ndarray) -> np.ndarray:
+    """Weight ``w``: the 9×9 Gaussian (sigma 1.7 px) smoothing of ``C`` (eq. 7), float32.
+
+    Computed as ``1 - G * (1 - C)`` with OpenCV's reflect-101 border, which equals ``G * C``
+    because the kernel sums to one, and is exactly 1 far from disagreeing stereo pixels.
+    """
+    doubt = np.float32(1.0) - certainty
+    doubt = cv2.GaussianBlur(
+        doubt,
+        (GAUSSIAN_KSIZE, GAUSSIAN_KSIZE),
+        GAUSSIAN_SIGMA,
+        borderType=cv2.BORDER_REFLECT_101,
+    )
+    np.clip(doubt, 0.0, 1.0, out=doubt)
+    return np.float32(1.0) - doubt
+
+
+def _prior_in_space(relative: np.ndarray, kind: str, space: str) -> np.ndarray:
+    """The prior as depth-like or inverse-depth-like values for a fit in ``space``."""
+    natural = "inverse" if kind == "inverse_depth" else "depth"
+    if natural == space:
+        return relative
+    if np.any(relative <= 0):
+        raise FrameError(
+            f"a {kind} prior must be positive everywhere to be fitted in {space} space; "
+            f"its minimum is {float(relative.min()):.6g}"
+        )
+    return np.float32(1.0) / relative
+
+
+def fuse(
+    relative: np.ndarray,
+    stereo_depth: np.ndarray,
+    *,
+    mode: str = DEFAULT_FUSION,
+    kind: str = "depth",
+) -> FusionResult:
+    """Fuse a relative depth with the cleaned stereo depth (paper eq. 3–8).
+
+    Parameters
+    ----------
+    relative : ndarray, shape (H, W), float32
+        The monocular prior ``D_rel``, finite everywhere.
+    stereo_depth : ndarray, shape (H, W), float32, mm
+        Cleaned stereo depth ``D_abs``, NaN where none; at least one finite pixel.
+    mode : {"paper", "inverse", "robust"}
+        How stage one aligns the prior (module docstring).
+    kind : {"depth", "inverse_depth"}
+        What the prior's values are like.
+
+    Returns
+    -------
+    FusionResult
+        ``depth`` is ``D_fused`` (eq. 8), ``weight`` is ``w`` (eq. 7), ``certainty`` is ``C``
+        (eq. 6), ``scaled`` is ``D_scaled`` (eq. 5); ``timings_s`` has ``fit``, ``confidence``,
+        ``smoothing``, ``interpolation`` and ``blend``.
+    """
+    if mode not in FUSION_MODES:
+        raise ValueError(f"fusion mode must be one of {', '.join(FUSION_MODES)}; got {mode!r}")
+    if kind not in ("depth", "inverse_depth"):
+        raise ValueError(f"prior kind must be 'depth' or 'inverse_depth', got {kind!r}")
+    relative = np.asarray(relative)
+    stereo_depth = np.asarray(stereo_depth, dtype=np.float32)
+    if relative.ndim != 2 or relative.shape != stereo_depth.shape:
+        raise FrameError(
+            f"relative depth {relative.shape} and stereo depth {stereo_depth.shape} must be "
+            "2-D maps of the same shape"
+        )
+    relative = relative.astype(np.float32, copy=False)
+    if not np.isfinite(relative).all():
+        raise FrameError(
+            "the monocular prior holds NaN or inf values; it must be finite everywhere"
+        )
+    timings: dict[str, float] = {}
+    warnings: list[str] = []
+
+    t0 = time.perf_counter()
+    if mode == "inverse":  # the prior as inverse depth, fitted to 1/D_abs
+        space = "inverse"
+        prior = _prior_in_space(relative, kind, space)
+    else:  # paper: the raw prior fitted to D_abs (eq. 3-4); robust: in the prior's own space
+        space = "inverse" if (mode == "robust" and kind == "inverse_depth") else "depth"
+        prior = relative
+    fit = fit_scale(prior, stereo_depth, space=space, robust=(mode == "robust"))
+    if fit.a == 0.0:
+        warnings.append("the monocular prior is constant over the stereo pixels: scale a set to 0")
+    far_mm = 10.0 * float(np.nanmax(stereo_depth))
+    scaled = apply_scale(prior, fit, far_mm=far_mm)
+    t1 = time.perf_counter()
+    timings["fit"] = t1 - t0
+
+    certainty = confidence_map(stereo_depth, scaled)
+    t2 = time.perf_counter()
+    timings["confidence"] = t2 - t1
+
+    weight = fusion_weight(certainty)
+    t3 = time.perf_counter()
+    timings["smoothing"] = t3 - t2
+
+    needed = weight < 1.0
+    interp = fill_holes(stereo_depth, where=needed)
+    t4 = time.perf_counter()
+    timings["interpolation"] = t4 - t3
+
+    fused = scaled.copy()
+    w = weight[needed]
+    fused[needed] = w * scaled[needed] + (np.float32(1.0) - w) * interp[needed]
+    timings["blend"] = time.perf_counter() - t4
+    return FusionResult(
+        depth=fused,
+        scaled=scaled,
+        certainty=certainty,
+        weight=weight,
+        fit=fit,
+        timings_s=timings,
+        interp_fraction=float(np.count_nonzero(needed)) / needed.size,
+        warnings=warnings,
+    )
