@@ -1,0 +1,177 @@
+"""``ocfn stage``: drive a real or simulated KDC101, or serve the simulator on a pseudo-terminal.
+
+Sub-commands: ``info``, ``home``, ``move POSITION_MM [--relative]``, ``position``, ``stop``
+(all with ``--port URL``) and ``serve-sim --link PATH``.
+
+Exit codes (also in ``docs/stage.md``):
+
+==== ==========================================================
+0    done
+2    bad input or another stage error (message on stderr)
+3    target outside the travel (LimitError; nothing was sent)
+4    a bounded wait ran out (StageTimeoutError)
+5    the connection to the controller was lost or could not be opened
+6    a move ended away from its target (limit switch, motion error)
+7    the controller reported a fault (HW_RESPONSE / HW_RICHRESPONSE)
+130  interrupted (Ctrl-C); a move in progress was stopped first
+==== ==========================================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_OK, EXIT_ERROR, EXIT_LIMIT, EXIT_TIMEOUT, EXIT_CONNECTION, EXIT_MOTION, EXIT_DEVICE = \
+    0, 2, 3, 4, 5, 6, 7
+
+
+def _exit_code(exc: Exception) -> int:
+    from stage import errors
+
+    for cls, code in ((errors.LimitError, EXIT_LIMIT), (errors.StageTimeoutError, EXIT_TIMEOUT),
+                      (errors.ConnectionLostError, EXIT_CONNECTION),
+                      (errors.MotionError, EXIT_MOTION), (errors.DeviceError, EXIT_DEVICE)):
+        if isinstance(exc, cls):
+            return code
+    return EXIT_ERROR
+
+
+def _fmt_position(mm: float) -> str:
+    return f"{mm:.6f} mm ({mm * 1000:.3f} µm)"
+
+
+def _print_status(stage) -> None:
+    st = stage.status()
+    print(f"position  {_fmt_position(st.position_mm)}")
+    print(f"status    0x{st.bits:08X}  {', '.join(st.flags) or '(no flags)'}")
+
+
+def _with_stage(args: argparse.Namespace, action) -> int:
+    from stage import StageError, open_stage
+
+    try:
+        with open_stage(args.port, actuator=args.actuator) as stage:
+            return action(stage) or EXIT_OK
+    except StageError as exc:
+        print(f"ocfn stage {args.stage_command}: error: {exc}", file=sys.stderr)
+        return _exit_code(exc)
+
+
+def _info(args: argparse.Namespace) -> int:
+    def action(stage) -> None:
+        info = stage.identify()
+        v, a = stage.velocity_params()
+        print(f"model     {info.model}")
+        print(f"serial    {info.serial}")
+        print(f"firmware  {info.firmware}")
+        print(f"actuator  {info.actuator}, travel {info.travel_mm[0]:g}–{info.travel_mm[1]:g} mm")
+        print(f"profile   {v:.4f} mm/s, {a:.4f} mm/s²")
+        _print_status(stage)
+
+    return _with_stage(args, action)
+
+
+def _home(args: argparse.Namespace) -> int:
+    def action(stage) -> None:
+        print(f"homing {args.port} ...", flush=True)
+        stage.home()
+        print("homed")
+        _print_status(stage)
+
+    return _with_stage(args, action)
+
+
+def _move(args: argparse.Namespace) -> int:
+    def action(stage) -> None:
+        if args.relative:
+            reached = stage.move_relative(args.position_mm)
+        else:
+            reached = stage.move_absolute(args.position_mm)
+        kind = "by" if args.relative else "to"
+        print(f"moved {kind} {args.position_mm:g} mm; verified at {_fmt_position(reached)}")
+        _print_status(stage)
+
+    return _with_stage(args, action)
+
+
+def _position(args: argparse.Namespace) -> int:
+    return _with_stage(args, lambda stage: print(_fmt_position(stage.position())))
+
+
+def _stop(args: argparse.Namespace) -> int:
+    def action(stage) -> None:
+        stage.stop(immediate=not args.profiled)
+        print("stopped")
+        _print_status(stage)
+
+    return _with_stage(args, action)
+
+
+def _serve_sim(args: argparse.Namespace) -> int:
+    from stage import StageError
+    from stage.pty_server import serve
+    from stage.sim import SimKDC101, SimOptions
+    from stage.simlink import FaultConfig, SimLink
+
+    try:
+        options = SimOptions(actuator=args.actuator, seed=args.seed, noise_um=args.noise_um,
+                             backlash_um=args.backlash_um, time_scale=args.time_scale,
+                             start_mm=args.start_mm)
+        link = SimLink(SimKDC101(options), FaultConfig(rate=args.fault_rate, seed=args.seed))
+        return serve(link, args.link)
+    except (StageError, ValueError, OSError) as exc:
+        print(f"ocfn stage serve-sim: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+
+
+def register(subparsers) -> None:
+    """Add ``stage`` and its sub-commands to the ``ocfn`` parser."""
+    parser = subparsers.add_parser(
+        "stage", help="drive a KDC101 stage controller, or serve the simulated one",
+        description="Drive a Thorlabs KDC101 (real or simulated) or serve the simulator on a "
+                    "pseudo-terminal. Exit codes: 0 done, 2 error, 3 outside travel, 4 timeout, "
+                    "5 connection lost, 6 move ended off target, 7 controller fault.")
+    sub = parser.add_subparsers(dest="stage_command", metavar="ACTION")
+    sub.required = True
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--port", required=True,
+                       help="serial port path, serial://PATH, sim://[?options] or spy://URL")
+        p.add_argument("--actuator", default="Z925", help="actuator profile (default Z925)")
+
+    p = sub.add_parser("info", help="model, serial, firmware, motion profile and status")
+    common(p)
+    p.set_defaults(func=_info)
+    p = sub.add_parser("home", help="home the stage and wait until homed")
+    common(p)
+    p.set_defaults(func=_home)
+    p = sub.add_parser("move", help="move to a position (or by a distance) in mm")
+    common(p)
+    p.add_argument("position_mm", type=float, metavar="POSITION_MM")
+    p.add_argument("--relative", action="store_true", help="move by POSITION_MM instead")
+    p.set_defaults(func=_move)
+    p = sub.add_parser("position", help="print the position from the position counter")
+    common(p)
+    p.set_defaults(func=_position)
+    p = sub.add_parser("stop", help="stop the motor")
+    common(p)
+    p.add_argument("--profiled", action="store_true", help="decelerate instead of stopping now")
+    p.set_defaults(func=_stop)
+
+    p = sub.add_parser("serve-sim", help="serve a simulated KDC101 + PT1-Z9 on a pseudo-terminal")
+    p.add_argument("--link", required=True, help="symlink to create, pointing at the pty")
+    p.add_argument("--actuator", default="Z925")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--noise-um", type=float, default=0.0, help="position noise at rest, µm")
+    p.add_argument("--backlash-um", type=float, default=0.0)
+    p.add_argument("--time-scale", type=float, default=1.0,
+                   help="simulated seconds per real second (default 1: real time)")
+    p.add_argument("--start-mm", type=float, default=3.0,
+                   help="power-up position, mm from the reverse limit switch")
+    p.add_argument("--fault-rate", type=float, default=0.0,
+                   help="probability that a frame is corrupted, cut or delayed")
+    p.set_defaults(func=_serve_sim)
+
+
+__all__ = ["register"]
