@@ -1,0 +1,327 @@
+"""``ocfn run``: run recipes (or check them with ``--dry-run``, or ``--resume`` a run folder).
+
+::
+
+    ocfn run RECIPE.toml [RECIPE.toml ...] [--out runs/] [--verbose] [--no-report]
+    ocfn run --dry-run RECIPE.toml
+    ocfn run --resume runs/20261212T130501Z_resolution-30um
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``run`` sub-command."""
+    parser = subparsers.add_parser(
+        "run", help="run an inspection recipe and write a run folder",
+        description="Run inspection recipes on a real or virtual rig; each run leaves a run "
+                    "folder (frames, depth maps, results.csv, analysis.json, report.pdf).")
+    parser.add_argument("recipes", nargs="*", type=Path, metavar="RECIPE",
+                        help="recipe TOML files, run one after the other")
+    parser.add_argument("--out", type=Path, default=Path("runs"),
+                        help="folder for the run folders (default: runs/)")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="walk the plan without hardware: travel, frame size, disk space")
+    parser.add_argument("--resume", type=Path, metavar="RUN_DIR", action="append", default=[],
+                        help="continue an interrupted run folder at its next step")
+    parser.add_argument("--verbose", "-v", action="store_true", help="one line per step")
+    parser.add_argument("--no-report", action="store_true", help="do not build report.pdf")
+    parser.add_argument("--operator", help="operator name for the manifest and the report")
+    parser.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from inspection.errors import RunError
+
+    if not args.recipes and not args.resume:
+        raise RunError("give at least one RECIPE or --resume RUN_DIR")
+    if args.dry_run:
+        if args.resume:
+            raise RunError("--dry-run checks recipes; it cannot be combined with --resume")
+        return max(dry_run_recipe(path) for path in args.recipes)
+    worst = 0
+    for run_dir in args.resume:
+        worst = max(worst, resume_run(run_dir, verbose=args.verbose, report=not args.no_report,
+                                      operator=args.operator))
+    for path in args.recipes:
+        worst = max(worst, run_recipe(path, out=args.out, verbose=args.verbose,
+                                      report=not args.no_report, operator=args.operator))
+    return worst
+
+
+# --- the rig ---------------------------------------------------------------------------------
+@contextmanager
+def open_rig(recipe, *, calibration=None) -> Iterator[tuple[Any, Any, Any]]:
+    """Open the recipe's stage and camera; yields ``(stage, camera, calibration)``."""
+    from inspection.cameras import open_camera
+
+    with ExitStack() as stack:
+        stage = None
+        if recipe.rig.stage is not None:
+            from stage import open_stage
+
+            stage = stack.enter_context(open_stage(recipe.rig.stage.url,
+                                                   actuator=recipe.rig.stage.actuator))
+        camera = open_camera(recipe.rig.camera, stage=stage, base_dir=recipe.source.parent)
+        stack.callback(camera.close)
+        if calibration is None:
+            if recipe.rig.calibration == "from-camera":
+                calibration = camera.calibration
+            else:
+                from ocfn.calibration import load_calibration
+
+                calibration = load_calibration(recipe.rig.calibration)
+        yield stage, camera, calibration
+
+
+def pipeline_options(recipe):
+    """The recipe's ``[ocfn]`` table as :class:`ocfn.pipeline.PipelineOptions`."""
+    from ocfn.pipeline import PipelineOptions
+
+    return PipelineOptions(**recipe.ocfn)
+
+
+def _identity(obj: Any) -> dict[str, Any]:
+    if is_dataclass(obj):
+        return asdict(obj)
+    if isinstance(obj, dict):
+        return dict(obj)
+    return {k: v for k, v in vars(obj).items() if not k.startswith("_")}
+
+
+# --- running ---------------------------------------------------------------------------------
+def run_recipe(path: Path, *, out: Path, verbose: bool = False, report: bool = True,
+               operator: str | None = None) -> int:
+    """Run one recipe into a new run folder; returns 0 on PASS, 1 on FAIL."""
+    from inspection.plans import Checkpoint, plan_for
+    from inspection.recipe import load_recipe
+    from inspection.store import RunStore
+
+    recipe = load_recipe(path)
+    planned = sum(isinstance(m, Checkpoint) for m in plan_for(recipe))
+    with open_rig(recipe) as (stage, camera, calibration):
+        stage_id = None
+        if stage is not None:
+            stage_id = {"url": recipe.rig.stage.url, **_identity(stage.identify())}
+        store = RunStore.create(out, name=recipe.name, kind=recipe.kind,
+                                recipe_text=recipe.text, calibration=calibration.to_dict(),
+                                stage=stage_id, camera=dict(camera.identity()),
+                                operator=operator or recipe.operator)
+        store.manifest["planned_steps"] = planned
+        store.manifest["recipe"]["source"] = str(Path(path).resolve())
+        store.save()
+        print(f"run folder: {store.root}", flush=True)
+        _execute(recipe, store, stage, camera, calibration, verbose)
+    return _finish(store, report=report, operator=operator or recipe.operator)
+
+
+def resume_run(run_dir: Path, *, verbose: bool = False, report: bool = True,
+               operator: str | None = None) -> int:
+    """Continue an interrupted run at its next step (same recipe, same calibration)."""
+    from inspection.errors import RunError
+    from inspection.recipe import parse_recipe
+    from inspection.store import RunStore
+    from ocfn.calibration import load_calibration
+
+    store = RunStore.open(run_dir)
+    if store.status == "completed":
+        raise RunError(f"{run_dir}: the run is already completed; nothing to resume")
+    lock = store.path("run.lock")
+    if lock.is_file() and _alive(lock.read_text().strip()):
+        raise RunError(f"{run_dir}: a process ({lock.read_text().strip()}) is still running "
+                       f"this run")
+    source = store.manifest["recipe"].get("source") or str(store.path("recipe.toml"))
+    recipe = parse_recipe(store.path("recipe.toml").read_text(encoding="utf-8"), source=source,
+                          check_paths=False)
+    calibration = load_calibration(store.path("calibration.json"))
+    done = len(store.completed_steps)
+    print(f"resuming {store.root} after {done} completed step(s)", flush=True)
+    store.mark_resumed()
+    with open_rig(recipe, calibration=calibration) as (stage, camera, calibration):
+        _execute(recipe, store, stage, camera, calibration, verbose)
+    return _finish(store, report=report, operator=operator or store.manifest.get("operator"))
+
+
+def _alive(pid_text: str) -> bool:
+    try:
+        pid = int(pid_text)
+    except ValueError:
+        return False
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _execute(recipe, store, stage, camera, calibration, verbose: bool) -> None:
+    from tqdm import tqdm
+
+    from inspection.plans import plan_for
+    from inspection.runner import RunContext, execute
+
+    planned = store.manifest.get("planned_steps")
+    with tqdm(total=planned, initial=len(store.completed_steps), unit="step",
+              desc=recipe.name, file=sys.stderr, dynamic_ncols=True) as bar:
+        context = RunContext(recipe=recipe, store=store, camera=camera,
+                             calibration=calibration, options=pipeline_options(recipe),
+                             stage=stage, verbose=verbose, progress=bar, log=tqdm.write)
+        try:
+            execute(context, plan_for(recipe))
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"\nrun interrupted: {len(store.completed_steps)} step(s) kept in "
+                  f"{store.root}; continue with: ocfn run --resume {store.root}",
+                  file=sys.stderr)
+            raise
+
+
+def _finish(store, *, report: bool, operator: str | None) -> int:
+    analysis = json.loads(store.path("analysis.json").read_text(encoding="utf-8"))
+    for line in verdict_lines(analysis):
+        print(line)
+    status = 0 if analysis["verdict"] == "PASS" else 1
+    if report:
+        status = max(status, _report(store.root, operator))
+    print(f"run folder: {store.root}")
+    return status
+
+
+def _report(run_dir: Path, operator: str | None) -> int:
+    try:
+        from reports import build_report
+    except ImportError:
+        print("report: skipped (the reports package has no build_report yet)", file=sys.stderr)
+        return 0
+    try:
+        pdf = build_report(run_dir, operator=operator)
+    except Exception as exc:  # noqa: BLE001 - the run is complete; the report is reported
+        print(f"report: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    print(f"report: {pdf}")
+    return 0
+
+
+def verdict_lines(analysis: dict[str, Any]) -> list[str]:
+    """A short human summary of ``analysis.json``."""
+    lines = [f"{analysis['run_id']}: {analysis['kind']}: verdict {analysis['verdict']}"]
+    response = analysis.get("step_response")
+    if response:
+        fit = response["fit"]
+        if fit["slope"] is not None:
+            lines.append(f"  slope {fit['slope']:.4f} +/- {fit['slope_u']:.4f} (k=2), offset "
+                         f"{fit['offset_um']:.2f} um, R2 {fit['r2']:.6f}, residual RMS "
+                         f"{fit['residual_rms_um']:.2f} um, max deviation "
+                         f"{fit['max_deviation_um']:.2f} um")
+        rep = response["repeatability_um"]
+        lines.append(f"  resolved {response['resolved_count']}/{response['tested_count']} steps "
+                     f"({response['test']}); smallest resolved step "
+                     f"{response['smallest_resolved_step_um']} um; repeatability "
+                     f"{'n/a (1 frame per step)' if rep is None else f'{rep:.2f} um'}")
+    for card in analysis.get("cards", []):
+        if card["measured_mm"] is None:
+            lines.append(f"  card {card['label']}: nominal {card['nominal_mm']:.1f} mm: "
+                         f"not found: FAIL")
+            continue
+        truth = ""
+        if "truth_error_pct" in card:
+            truth = f", vs truth {card['truth_error_pct']:+.4f} %"
+        lines.append(f"  card {card['label']}: {card['measured_mm']:.3f} +/- "
+                     f"{card['u_mm']:.3f} mm (nominal {card['nominal_mm']:.1f}, error "
+                     f"{card['error_pct']:+.3f} %{truth}), flatness "
+                     f"{card['flatness_um']:.0f} um: {card['status']}")
+    for c in analysis.get("criteria", []):
+        measured = "n/a" if c["measured"] is None else f"{c['measured']:.6g}"
+        lines.append(f"  {c['name']}: {measured} {c['unit']} {c['comparison']} {c['limit']}: "
+                     f"{c['status']}")
+    return lines
+
+
+# --- dry run ---------------------------------------------------------------------------------
+def dry_run_recipe(path: Path) -> int:
+    """Validate a recipe and walk its plan without hardware; prints the findings."""
+    from inspection.plans import dry_run, plan_for
+    from inspection.recipe import load_recipe
+
+    recipe = load_recipe(path)
+    notes: list[str] = []
+    travel = _travel(recipe)
+    frame_size, view_size = _frame_size(recipe, notes)
+    calib_size = frame_size
+    if recipe.rig.calibration != "from-camera":
+        from ocfn.calibration import load_calibration
+
+        calibration = load_calibration(recipe.rig.calibration)
+        calib_size = tuple(calibration.raw_size)
+        view_size = tuple(calibration.left.roi[2:])
+    width, height = frame_size or calib_size or (3072, 1300)
+    vw, vh = view_size or (1200, 1200)
+    out_dir = Path("runs")
+    probe = out_dir if out_dir.exists() else Path(".")
+    free = shutil.disk_usage(probe).free
+    report = dry_run(plan_for(recipe), travel_mm=travel, frame_size=frame_size,
+                     calibration_size=calib_size, bytes_per_frame=int(width * height * 2.02),
+                     bytes_per_step=int(vw * vh * 4 * 3 + 16384), disk_free_bytes=free)
+    print(f"{path}: {recipe.kind} {recipe.name!r}")
+    if travel is not None:
+        print(f"stage travel: {travel[0]:g} .. {travel[1]:g} mm")
+    for line in notes + report.lines():
+        print(line)
+    failed = not report.ok or any(n.startswith("problem") for n in notes)
+    return 1 if failed else 0
+
+
+def _travel(recipe) -> tuple[float, float] | None:
+    spec = recipe.rig.stage
+    if spec is None:
+        return None
+    if spec.travel_mm is not None:
+        return spec.travel_mm
+    try:
+        from stage.units import ACTUATORS
+    except ImportError:
+        return None
+    profile = ACTUATORS.get(spec.actuator)
+    return None if profile is None else (0.0, float(profile.travel_mm))
+
+
+def _frame_size(recipe, notes: list[str]):
+    """(raw frame size, view size) of the recipe's camera, found without hardware."""
+    spec = recipe.rig.camera
+    if spec.get("type") == "virtual":
+        from inspection.cameras import open_camera
+
+        camera = open_camera(spec, stage=None, base_dir=recipe.source.parent)
+        try:
+            cal = camera.calibration
+            return tuple(cal.raw_size), tuple(cal.left.roi[2:])
+        finally:
+            camera.close()
+    if spec.get("type") == "folder":
+        from inspection.store import read_frame
+
+        folder = Path(spec["path"])
+        files = sorted(p for p in folder.iterdir()
+                       if p.suffix.lower() in (".png", ".tif", ".tiff"))
+        if not files:
+            notes.append(f"problem: {folder} holds no frames (.png, .tif)")
+            return None, None
+        image = read_frame(files[0])
+        return (image.shape[1], image.shape[0]), None
+    notes.append("note: an OpenCV camera's frame size is only known once it is opened")
+    return None, None

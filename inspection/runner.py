@@ -1,0 +1,295 @@
+"""The runner: interprets a plan's messages through a table of handlers, on real or virtual
+hardware, writing the run folder as it goes.
+
+Hardware is reached only through the ``Stage`` and ``Camera`` protocols (contracts §2–3), the
+depth only through :func:`ocfn.pipeline.run_pipeline`. A step is complete once its journal
+entry is written; Ctrl-C (SIGINT), SIGTERM or a hardware error stops the stage, marks the run
+``interrupted`` and leaves every completed step on disk for ``ocfn run --resume``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from inspection.analysis.regions import fit_regions, grid_regions, shot_regions, target_box
+from inspection.errors import CameraError, RunError
+from inspection.plans import (
+    Analyse,
+    Capture,
+    Checkpoint,
+    Home,
+    Message,
+    Move,
+    Settle,
+    Summarise,
+)
+from inspection.recipe import Recipe, SweepSpec
+from inspection.store import RunStore
+
+
+@dataclass
+class RunContext:
+    """Everything the handlers share during one run."""
+
+    recipe: Recipe
+    store: RunStore
+    camera: Any
+    calibration: Any
+    options: Any
+    stage: Any = None
+    verbose: bool = False
+    progress: Any = None
+    log: Callable[[str], None] = print
+    #: ``(frame, calibration, options) -> DepthResult``; default ``ocfn.pipeline.run_pipeline``
+    pipeline: Callable[..., Any] | None = None
+    captures: list[Any] = field(default_factory=list)
+    frame_paths: list[str] = field(default_factory=list)
+    position: dict[str, float | None] = field(default_factory=dict)
+    entry: dict[str, Any] = field(default_factory=dict)
+    step_started: float = 0.0
+
+
+class Runner:
+    """Interprets plan messages; ``handlers`` maps each message class to its handler."""
+
+    def __init__(self, context: RunContext) -> None:
+        self.ctx = context
+        self.handlers: dict[type[Message], Callable[[Any], None]] = {
+            Home: self.home,
+            Move: self.move,
+            Settle: self.settle,
+            Capture: self.capture,
+            Analyse: self.analyse,
+            Checkpoint: self.checkpoint,
+            Summarise: self.summarise,
+        }
+
+    def run(self, plan: Iterator[Message]) -> None:
+        """Interpret every message, skipping the steps the journal already holds."""
+        done = self.ctx.store.completed_steps
+        for message in plan:
+            if message.step is not None and message.step in done:
+                continue
+            handler = self.handlers.get(type(message))
+            if handler is None:
+                raise RunError(f"the runner has no handler for plan message "
+                               f"{type(message).__name__} ({message!r})")
+            handler(message)
+
+    # --- handlers -------------------------------------------------------------------------------
+    def home(self, message: Home) -> None:
+        if self.ctx.stage is not None:
+            self.ctx.stage.home()
+
+    def move(self, message: Move) -> None:
+        self._begin(message.step)
+        measured = self.ctx.stage.move_absolute(message.position_mm)
+        self.ctx.position = {"commanded_mm": message.position_mm, "measured_mm": float(measured)}
+
+    def settle(self, message: Settle) -> None:
+        time.sleep(message.seconds)
+
+    def capture(self, message: Capture) -> None:
+        if not self.ctx.captures and not self.ctx.entry:
+            self._begin(message.step)
+        captured = seeded_capture(self.ctx.camera, message.seed, pose=message.pose)
+        path = self.ctx.store.write_frame(message.step, message.frame, captured.frame)
+        self.ctx.captures.append(captured)
+        self.ctx.frame_paths.append(path)
+
+    def analyse(self, message: Analyse) -> None:
+        ctx, step = self.ctx, message.step
+        if not ctx.captures:
+            raise RunError(f"step {step}: nothing captured before Analyse")
+        pipeline = ctx.pipeline
+        if pipeline is None:
+            from ocfn.pipeline import run_pipeline as pipeline
+        results = [pipeline(c.frame, ctx.calibration, ctx.options) for c in ctx.captures]
+        first = results[0]
+        store = ctx.store
+        entry = ctx.entry
+        entry["depth"] = store.write_float(f"depth/step{step:04d}.tiff", first.depth)
+        entry["stereo_depth"] = store.write_float(f"depth/step{step:04d}_stereo.tiff",
+                                                  first.stereo_depth)
+        entry["summary"] = store.write_json(f"depth/step{step:04d}.json", first.summary())
+        truth = getattr(ctx.captures[0], "truth", None)
+        truth_depth = _truth_field(truth, "depth_mm")
+        if truth_depth is not None:
+            entry["truth"] = store.write_float(f"truth/step{step:04d}.tiff", truth_depth)
+        source = measure_source(ctx.recipe)
+        maps = [r.stereo_depth if source == "stereo" else r.depth for r in results]
+        protocol = ctx.recipe.protocol
+        if isinstance(protocol, SweepSpec):
+            box = store.manifest.get("target", {}).get("box_px")
+            if box is None:
+                box, how = target_box(maps[0], protocol.regions, P1=first.P1)
+                store.manifest["target"] = {"box_px": list(box), "source": how}
+            regions = grid_regions(box, protocol.regions)
+            robust = protocol.regions.robust
+        else:
+            regions = shot_regions(maps[0], protocol, P1=first.P1, truth=truth)
+            robust = protocol.robust
+        rows = fit_regions(maps, regions, P1=first.P1, robust=robust, truth_depth=truth_depth,
+                           truth_labels=_truth_field(truth, "labels"))
+        for row in rows:
+            if row.get("mask_array") is not None:
+                row["mask"] = store.write_mask(step, row["region"], row.pop("mask_array"))
+            row.pop("mask_array", None)
+        entry["regions"] = rows
+        entry["measure_on"] = source
+        entry["valid_fraction"] = float(first.valid_fraction)
+        entry["timings_s"] = {k: float(v) for k, v in first.timings_s.items()}
+        if first.warnings:
+            entry["warnings"] = list(first.warnings)
+
+    def checkpoint(self, message: Checkpoint) -> None:
+        ctx, step = self.ctx, message.step
+        entry = {"index": step, "commanded_mm": message.commanded_mm,
+                 "measured_mm": ctx.position.get("measured_mm"), "frames": ctx.frame_paths,
+                 **ctx.entry}
+        entry["capture"] = [dict(_metadata(c)) for c in ctx.captures]
+        entry["elapsed_s"] = round(time.perf_counter() - ctx.step_started, 3)
+        ctx.store.journal(entry)
+        if ctx.progress is not None:
+            ctx.progress.update(1)
+        if ctx.verbose:
+            ctx.log(step_line(entry, total=ctx.store.manifest.get("planned_steps")))
+        ctx.captures, ctx.frame_paths, ctx.entry, ctx.position = [], [], {}, {}
+
+    def summarise(self, message: Summarise) -> None:
+        from inspection.analysis.run import write_analysis
+
+        write_analysis(self.ctx.store, self.ctx.recipe)
+
+    def _begin(self, step: int | None) -> None:
+        self.ctx.captures, self.ctx.frame_paths, self.ctx.entry = [], [], {}
+        self.ctx.step_started = time.perf_counter()
+        if self.ctx.progress is not None and step is not None:
+            self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
+
+
+def measure_source(recipe: Recipe) -> str:
+    """Which depth map the regions are fitted on: ``"fused"`` (default) or ``"stereo"``."""
+    return getattr(recipe.protocol, "measure_on", "fused")
+
+
+def seeded_capture(camera: Any, seed: int, *, pose: int | None = None) -> Any:
+    """Capture with a per-step seed where the camera supports it (so a resume reproduces it).
+
+    A camera whose ``capture`` accepts ``seed`` (the virtual rig) gets it directly; one with a
+    ``reseed(seed)`` method is reseeded first; any other camera captures as it is.
+    """
+    kwargs: dict[str, Any] = {}
+    try:
+        parameters = inspect.signature(camera.capture).parameters
+    except (TypeError, ValueError):
+        parameters = {}
+    if "seed" in parameters:
+        kwargs["seed"] = seed
+    elif hasattr(camera, "reseed"):
+        camera.reseed(seed)
+    if pose is not None and "pose" in parameters:
+        kwargs["pose"] = pose
+    return camera.capture(**kwargs)
+
+
+def step_line(entry: dict[str, Any], *, total: int | None = None) -> str:
+    """One line per step for ``--verbose``."""
+    depths = [r["depth_mm"] for r in entry.get("regions", []) if r.get("depth_mm") is not None]
+    parts = [f"step {entry['index']}" + (f"/{total}" if total else "")]
+    if entry.get("commanded_mm") is not None:
+        parts.append(f"stage {entry['commanded_mm']:.4f} mm (measured "
+                     f"{entry['measured_mm']:.5f})")
+    if depths:
+        parts.append(f"depth {np.mean(depths):.4f} mm, std {np.std(depths) * 1000:.1f} um over "
+                     f"{len(depths)} regions")
+    parts.append(f"{entry.get('elapsed_s', 0):.1f} s")
+    return ": ".join(parts[:1]) + ": " + ", ".join(parts[1:])
+
+
+def _truth_field(truth: Any, name: str) -> Any:
+    if truth is None:
+        return None
+    if isinstance(truth, dict):
+        return truth.get(name)
+    return getattr(truth, name, None)
+
+
+def _metadata(capture: Any) -> dict[str, Any]:
+    meta = getattr(capture, "metadata", None) or {}
+    return {k: v for k, v in meta.items() if isinstance(v, int | float | str | bool | type(None))}
+
+
+class _Terminate(KeyboardInterrupt):
+    """Raised in the main thread when SIGTERM arrives, so the run stops like on Ctrl-C."""
+
+
+def _on_sigterm(signum, frame):  # pragma: no cover - exercised through a subprocess
+    raise _Terminate()
+
+
+def execute(context: RunContext, plan: Iterator[Message]) -> str:
+    """Run a plan and keep the run folder consistent whatever happens; returns the status.
+
+    On Ctrl-C / SIGTERM or a hardware error the stage is stopped and the run marked
+    ``interrupted`` (the exception propagates); any other error marks it ``failed``.
+    """
+    from stage.errors import StageError
+
+    store = context.store
+    previous = signal.getsignal(signal.SIGTERM)
+    if hasattr(signal, "SIGTERM") and _main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    lock = store.path("run.lock")
+    lock.write_text(str(os.getpid()))
+    try:
+        Runner(context).run(plan)
+    except KeyboardInterrupt as exc:
+        _stop(context)
+        why = "terminated (SIGTERM)" if isinstance(exc, _Terminate) else "interrupted (Ctrl-C)"
+        store.set_status("interrupted", f"{why} after {len(store.completed_steps)} completed "
+                                        f"step(s)")
+        raise
+    except (StageError, CameraError) as exc:
+        _stop(context)
+        store.set_status("interrupted", f"hardware error: {type(exc).__name__}: {exc}")
+        raise RunError(f"run {store.run_id} interrupted by a hardware error after "
+                       f"{len(store.completed_steps)} completed step(s): {exc}; resume with "
+                       f"`ocfn run --resume {store.root}`") from exc
+    except BaseException as exc:
+        _stop(context)
+        store.set_status("failed", f"{type(exc).__name__}: {exc}")
+        raise
+    finally:
+        lock.unlink(missing_ok=True)
+        if _main_thread():
+            signal.signal(signal.SIGTERM, previous)
+    store.set_status("completed")
+    return store.status
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _stop(context: RunContext) -> None:
+    if context.stage is None:
+        return
+    try:
+        context.stage.stop(immediate=True)
+    except Exception as exc:  # noqa: BLE001 - stopping is best effort; report, never mask
+        print(f"warning: could not stop the stage: {exc}", file=sys.stderr)
+
+
+__all__ = ["RunContext", "Runner", "execute", "measure_source", "seeded_capture", "step_line"]
