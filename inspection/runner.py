@@ -146,6 +146,10 @@ class Runner:
             row.pop("mask_array", None)
         entry["regions"] = rows
         entry["measure_on"] = source
+        if truth_depth is not None:
+            entry["truth_comparison"] = {
+                "fused": depth_against_truth(first.depth, truth_depth),
+                "stereo": depth_against_truth(first.stereo_depth, truth_depth)}
         entry["valid_fraction"] = float(first.valid_fraction)
         entry["timings_s"] = {k: float(v) for k, v in first.timings_s.items()}
         if first.warnings:
@@ -175,6 +179,28 @@ class Runner:
         self.ctx.step_started = time.perf_counter()
         if self.ctx.progress is not None and step is not None:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
+
+
+def depth_against_truth(depth: np.ndarray, truth: np.ndarray) -> dict[str, float | None]:
+    """Coverage and error of a depth map against the virtual rig's ground truth.
+
+    ``coverage`` is the fraction of the pixels that see a surface (finite truth) with a finite
+    depth; ``rmse_mm``, ``mean_error_mm`` (bias) and ``median_abs_error_mm`` are over those.
+    """
+    depth = np.asarray(depth, dtype=np.float64)
+    truth = np.asarray(truth, dtype=np.float64)
+    if depth.shape != truth.shape:
+        raise RunError(f"depth {depth.shape} and ground truth {truth.shape} differ in shape")
+    seen = np.isfinite(truth)
+    both = seen & np.isfinite(depth)
+    n_seen = int(seen.sum())
+    if not both.any():
+        return {"coverage": 0.0 if n_seen else None, "rmse_mm": None, "mean_error_mm": None,
+                "median_abs_error_mm": None, "n_px": 0}
+    error = depth[both] - truth[both]
+    return {"coverage": float(both.sum() / n_seen), "rmse_mm": float(np.sqrt(np.mean(error ** 2))),
+            "mean_error_mm": float(error.mean()),
+            "median_abs_error_mm": float(np.median(np.abs(error))), "n_px": int(both.sum())}
 
 
 def measure_source(recipe: Recipe) -> str:
@@ -292,4 +318,5 @@ def _stop(context: RunContext) -> None:
         print(f"warning: could not stop the stage: {exc}", file=sys.stderr)
 
 
-__all__ = ["RunContext", "Runner", "execute", "measure_source", "seeded_capture", "step_line"]
+__all__ = ["RunContext", "Runner", "depth_against_truth", "execute", "measure_source",
+           "seeded_capture", "step_line"]

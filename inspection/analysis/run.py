@@ -81,6 +81,8 @@ def analyse(manifest: dict[str, Any], recipe: Recipe) -> dict[str, Any]:
         values = {"frames_captured": (float(len(steps)), None),
                   "rms_reprojection_px": (manifest.get("calibration_fit", {}).get("rms_px"),
                                           None)}
+    if steps and steps[0].get("truth_comparison"):
+        out["truth_comparison"] = steps[0]["truth_comparison"]
     if steps:
         for region in steps[0].get("regions", []):
             if region.get("depth_mm") is None:

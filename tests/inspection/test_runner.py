@@ -87,7 +87,14 @@ class FakeCamera:
         depth = 212.5 + (self.stage.position() - 5.0)
         rng = np.random.default_rng(seed)
         um = (depth - 200.0) * 1000.0 + rng.normal(0.0, 3.0, size=(H, W))
-        return FakeCapture(np.round(um).astype(np.uint16), {"frame_count": self.count})
+        truth = FakeTruth(np.full((H, W), depth, np.float32), np.ones((H, W), np.int16))
+        return FakeCapture(np.round(um).astype(np.uint16), {"frame_count": self.count}, truth)
+
+
+@dataclass
+class FakeTruth:
+    depth_mm: np.ndarray
+    labels: np.ndarray
 
 
 @dataclass
@@ -147,6 +154,13 @@ def test_a_sweep_fills_the_run_folder(tmp_path):
     assert response["all_resolved"] and response["repeatability_um"] is not None
     assert analysis["verdict"] == "PASS" and analysis["criteria"][0]["status"] == "PASS"
     assert len(analysis["planes"]) == 6
+    # the virtual rig's ground truth travels with every step
+    assert (root / "truth/step0004.tiff").is_file()
+    assert table["truth_depth_mm"].iloc[-1] == pytest.approx(212.62, abs=1e-4)
+    assert response["steps"][4]["truth_um"] == pytest.approx(120.0, abs=0.02)  # float32 maps
+    assert abs(response["steps"][4]["error_um"]) < 3.0
+    comparison = analysis["truth_comparison"]["fused"]
+    assert comparison["coverage"] == 1.0 and comparison["rmse_mm"] < 0.005
     assert not (root / "run.lock").exists()
 
 
