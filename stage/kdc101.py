@@ -209,8 +209,9 @@ class KDC101:
             self._acceleration_mm_s2 = acceleration_from_apt(p.acceleration, self.profile)
             return self._velocity_mm_s, self._acceleration_mm_s2
 
-    def set_velocity_params(self, velocity_mm_s: float, acceleration_mm_s2: float) -> None:
-        """Set the move velocity (mm/s) and acceleration (mm/s²), then read them back."""
+    def set_velocity_params(self, velocity_mm_s: float,
+                            acceleration_mm_s2: float) -> tuple[float, float]:
+        """Set the move velocity (mm/s) and acceleration (mm/s²); returns them as read back."""
         vmax = self.profile.max_velocity_mm_s
         if not 0 < velocity_mm_s <= vmax:
             raise StageError(f"velocity {velocity_mm_s} mm/s must be within (0, {vmax}] mm/s "
@@ -225,6 +226,7 @@ class KDC101:
             if abs(v - velocity_mm_s) > 1e-3 or abs(a - acceleration_mm_s2) > 1e-2:
                 raise StageError(f"the controller kept {v:.4f} mm/s and {a:.4f} mm/s² instead "
                                  f"of {velocity_mm_s} mm/s and {acceleration_mm_s2} mm/s²")
+            return v, a
 
     def start_updates(self) -> None:
         """Ask for periodic status messages; the reader keeps them alive while open."""

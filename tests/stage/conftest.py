@@ -1,0 +1,19 @@
+"""Fixtures for the stage tests."""
+
+from __future__ import annotations
+
+import pytest
+from stage_helpers import make_sim
+
+from stage.kdc101 import KDC101
+
+
+@pytest.fixture
+def sim_stage():
+    """A driver opened on a fast simulator; yields ``(stage, transport)``."""
+    transport = make_sim()
+    stage = KDC101(transport, url="sim://", margin_s=0.5).open()
+    try:
+        yield stage, transport
+    finally:
+        stage.close()
