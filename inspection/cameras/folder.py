@@ -1,0 +1,88 @@
+"""Replay of recorded raw frames from a folder, one file per capture, in name order."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+from inspection.cameras.base import CameraBase, Capture, utc_timestamp
+from inspection.errors import CameraError
+
+#: file name patterns replayed by default (8/16-bit PNG and TIFF)
+DEFAULT_PATTERNS = ("*.png", "*.tif", "*.tiff")
+
+
+def _natural_key(path: Path) -> list:
+    """``frame2`` before ``frame10``: digit runs compare as numbers."""
+    return [int(tok) if tok.isdigit() else tok.lower() for tok in re.split(r"(\d+)", path.name)]
+
+
+class FolderCamera(CameraBase):
+    """Replays the frames of a folder (a run's ``frames/`` folder, or any recording).
+
+    Frames are taken in natural name order (``f2`` before ``f10``). A sidecar ``NAME.json``
+    next to a frame, if present, supplies its metadata (``exposure_ms``, ``gain``...).
+
+    Parameters
+    ----------
+    path : str or Path
+        The folder.
+    pattern : str, optional
+        A glob (``"step*_f00.png"``); by default every PNG and TIFF.
+    loop : bool
+        Start again at the first frame after the last one instead of raising.
+    """
+
+    def __init__(self, path: str | Path, *, pattern: str | None = None, loop: bool = False) -> None:
+        super().__init__()
+        self.path = Path(path)
+        if not self.path.is_dir():
+            raise CameraError(f"replay folder {str(self.path)!r} does not exist or is not a folder")
+        patterns = (pattern,) if pattern else DEFAULT_PATTERNS
+        files = {p for pat in patterns for p in self.path.glob(pat) if p.is_file()}
+        self.files = sorted(files, key=_natural_key)
+        if not self.files:
+            raise CameraError(f"replay folder {str(self.path)!r} holds no frames matching "
+                              f"{', '.join(patterns)}")
+        self.pattern = pattern
+        self.loop = bool(loop)
+        self._next = 0
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def capture(self) -> Capture:
+        """Read the next frame; raises :class:`CameraError` once all have been replayed."""
+        from ocfn.errors import FrameError
+        from ocfn.io import read_frame
+
+        self._check_open()
+        if self._next >= len(self.files):
+            if not self.loop:
+                raise CameraError(f"replay folder {str(self.path)!r} is exhausted: all "
+                                  f"{len(self.files)} frames have been replayed")
+            self._next = 0
+        file = self.files[self._next]
+        self._next += 1
+        try:
+            frame = read_frame(file)
+        except FrameError as exc:
+            raise CameraError(f"replay frame {file.name}: {exc}") from exc
+        meta: dict[str, Any] = {"exposure_ms": None, "gain": None}
+        sidecar = file.with_suffix(".json")
+        if sidecar.is_file():
+            try:
+                meta.update(json.loads(sidecar.read_text(encoding="utf-8")))
+            except (OSError, json.JSONDecodeError) as exc:
+                raise CameraError(f"replay metadata {sidecar.name}: cannot read it ({exc})") \
+                    from exc
+        self.frame_count += 1
+        meta.setdefault("timestamp_utc", utc_timestamp())
+        meta.update({"frame_count": self.frame_count, "source": file.name})
+        return Capture(frame, meta)
+
+    def identity(self) -> dict[str, Any]:
+        return {"type": "folder", "path": str(self.path), "pattern": self.pattern,
+                "frames": len(self.files), "loop": self.loop}
