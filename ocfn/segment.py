@@ -1,0 +1,226 @@
+"""Automatic segmentation of a depth map into planar regions (RANSAC peeling).
+
+Repeatedly: find the plane that most of the remaining 3D points lie on (RANSAC over an even
+random subsample, then a least-squares refit on its inliers), take every remaining pixel within
+``tolerance_mm`` of it, split those pixels into 4-connected components, keep each component of
+at least ``min_px`` pixels as a region (fitted again with a robust plane fit), and remove all of
+them from the remaining points. Surfaces at different depths (cards 10 mm apart in front of a
+background) fall into different planes; pieces of one plane that do not touch become separate
+regions; the smooth ramps that hole filling leaves across depth steps fit no plane and are left
+out. Regions are returned largest first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from ocfn.errors import FrameError
+
+if TYPE_CHECKING:
+    from ocfn.measure import PlaneFit
+
+__all__ = ["PlaneRegion", "segment_planes"]
+
+#: a region is planar when its RMS residual is at most this fraction of the tolerance (points
+#: spread evenly over ±tolerance give 0.58); choose tolerance_mm >= 3.5 × the depth noise
+_PLANAR_RMS = 0.35
+
+
+@dataclass(frozen=True)
+class PlaneRegion:
+    """One planar region: ``mask`` (H, W) bool, ``bbox`` (x, y, w, h) px, its ``fit``."""
+
+    mask: np.ndarray
+    bbox: tuple[int, int, int, int]
+    fit: PlaneFit
+
+    @property
+    def n_px(self) -> int:
+        """Pixels in the region."""
+        return int(np.count_nonzero(self.mask))
+
+
+def _ransac_plane(
+    points: np.ndarray, tolerance: float, rng: np.random.Generator, hypotheses: int
+) -> np.ndarray | None:
+    """Best plane ``(n, d)`` with ``n·p = d`` over ``points`` (S, 3), refined on its inliers."""
+    count = points.shape[0]
+    picks = rng.integers(0, count, size=(hypotheses, 3))
+    p0, p1, p2 = points[picks[:, 0]], points[picks[:, 1]], points[picks[:, 2]]
+    normals = np.cross(p1 - p0, p2 - p0)
+    lengths = np.linalg.norm(normals, axis=1)
+    usable = lengths > 1e-9
+    if not usable.any():
+        return None
+    normals = normals[usable] / lengths[usable, None]
+    offsets = np.einsum("ij,ij->i", normals, p0[usable])
+    distances = np.abs(points @ normals.T - offsets[None, :])
+    best = int(np.argmax((distances < tolerance).sum(axis=0)))
+    plane = np.append(normals[best], offsets[best])
+    # local optimisation: refit on the inliers until they stop changing (a 3-point hypothesis
+    # can be tilted enough to cut through neighbouring surfaces)
+    previous = None
+    for _ in range(5):
+        inside = np.abs(points @ plane[:3] - plane[3]) < tolerance
+        if inside.sum() < 3:
+            return None
+        if previous is not None and np.array_equal(inside, previous):
+            break
+        previous = inside
+        inliers = points[inside]
+        centre = inliers.mean(axis=0)
+        _, _, vt = np.linalg.svd(inliers - centre, full_matrices=False)
+        plane = np.append(vt[2], vt[2] @ centre)
+    return plane
+
+
+def _coplanar(a: PlaneRegion, b: PlaneRegion, cloud: np.ndarray, tolerance: float) -> bool:
+    """Whether two regions touch and each one's points lie on the other's plane."""
+    ax, ay, aw, ah = a.bbox
+    bx, by, bw, bh = b.bbox
+    left, top = max(ax, bx) - 1, max(ay, by) - 1
+    right, bottom = min(ax + aw, bx + bw) + 1, min(ay + ah, by + bh) + 1
+    if right <= left or bottom <= top:
+        return False
+    top, left = max(top, 0), max(left, 0)
+    crop = np.ascontiguousarray(a.mask[top:bottom, left:right]).view(np.uint8)
+    grown = cv2.dilate(crop, np.ones((3, 3), np.uint8)).view(bool)
+    if not (grown & b.mask[top:bottom, left:right]).any():
+        return False
+    for source, target in ((a, b), (b, a)):
+        c0, c1, c2 = source.fit.coefficients
+        points = cloud[target.mask]
+        distance = np.abs(points[:, 2] - (c0 + c1 * points[:, 0] + c2 * points[:, 1]))
+        distance /= np.sqrt(1.0 + c1 * c1 + c2 * c2)
+        if float(np.median(distance)) > 0.5 * tolerance:
+            return False
+    return True
+
+
+def segment_planes(
+    depth: np.ndarray,
+    *,
+    P1: np.ndarray,
+    tolerance_mm: float = 1.0,
+    min_px: int = 2000,
+    max_planes: int = 20,
+    sample: int = 3000,
+    hypotheses: int = 200,
+    seed: int = 0,
+) -> list[PlaneRegion]:
+    """Split a depth map into planar regions, largest first.
+
+    Parameters
+    ----------
+    depth : ndarray, shape (H, W), float32, mm
+        Depth in the rectified left view; NaN where unmeasured.
+    P1 : ndarray, shape (3, 4)
+        The rectified left projection.
+    tolerance_mm : float
+        Largest distance of a pixel's 3D point from a plane that still belongs to it.
+    min_px : int
+        Smallest region kept, px.
+    max_planes : int
+        Most planes peeled off (each may yield several regions).
+    sample, hypotheses : int
+        RANSAC subsample size and number of 3-point hypotheses per plane.
+    seed : int
+        Seed of the RANSAC sampling (the result is deterministic).
+
+    Returns
+    -------
+    list of PlaneRegion
+    """
+    from ocfn.measure import back_project, fit_plane
+
+    depth = np.asarray(depth)
+    if depth.ndim != 2:
+        raise FrameError(f"depth must be a 2-D map, got shape {depth.shape}")
+    if not tolerance_mm > 0:
+        raise FrameError(f"tolerance_mm must be > 0, got {tolerance_mm}")
+    if min_px < 3:
+        raise FrameError(f"min_px must be >= 3, got {min_px}")
+    height, width = depth.shape
+    rng = np.random.default_rng(seed)
+    valid = np.isfinite(depth)
+    vv, uu = np.mgrid[0:height, 0:width]
+    z = np.where(valid, depth, 0.0).astype(np.float64)
+    x, y = back_project(uu, vv, z, P1)
+    cloud = np.stack([x, y, z], axis=-1)
+    remaining = valid.copy()
+    regions: list[PlaneRegion] = []
+    misses = 0
+    for _ in range(max_planes):
+        candidates = np.flatnonzero(remaining)
+        if candidates.size < min_px:
+            break
+        chosen = rng.choice(candidates, size=min(sample, candidates.size), replace=False)
+        plane = _ransac_plane(cloud.reshape(-1, 3)[chosen], tolerance_mm, rng, hypotheses)
+        if plane is None:
+            break
+        distance = np.abs(cloud @ plane[:3] - plane[3])
+        members = remaining & (distance < tolerance_mm)
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(
+            members.view(np.uint8), connectivity=4
+        )
+        found = False
+        for label in range(1, count):
+            if stats[label, cv2.CC_STAT_AREA] < min_px:
+                continue
+            seed_mask = (labels == label) & remaining
+            if np.count_nonzero(seed_mask) < min_px:
+                continue
+            region = _grow(depth, seed_mask, remaining, cloud, tolerance_mm, P1, fit_plane)
+            if region.fit.rms_um > _PLANAR_RMS * 1000.0 * tolerance_mm:
+                continue  # e.g. strips of two surfaces cut by one tilted plane
+            regions.append(region)
+            remaining &= ~region.mask
+            found = True
+        if not found:  # nothing planar here: drop these points so the next round moves on
+            remaining &= ~members
+        misses = 0 if found else misses + 1
+        if misses >= 3:
+            break
+    # pieces of one surface peeled in different rounds: merge those that touch and agree
+    pending = sorted(regions, key=lambda region: region.n_px, reverse=True)
+    done: list[PlaneRegion] = []
+    while pending:
+        current = pending.pop(0)
+        for i, other in enumerate(pending):
+            if _coplanar(current, other, cloud, tolerance_mm):
+                del pending[i]
+                pending.insert(0, _region(depth, current.mask | other.mask, P1, fit_plane))
+                break
+        else:
+            done.append(current)
+    done.sort(key=lambda region: region.n_px, reverse=True)
+    return done
+
+
+def _plane_distance(cloud: np.ndarray, fit: PlaneFit) -> np.ndarray:
+    """Perpendicular distance (mm) of every point of ``cloud`` (H, W, 3) from a fitted plane."""
+    c0, c1, c2 = fit.coefficients
+    distance = np.abs(cloud[..., 2] - (c0 + c1 * cloud[..., 0] + c2 * cloud[..., 1]))
+    return distance / np.sqrt(1.0 + c1 * c1 + c2 * c2)
+
+
+def _grow(depth, seed_mask, remaining, cloud, tolerance, P1, fit_plane) -> PlaneRegion:
+    """The connected pixels of ``remaining`` within ``tolerance`` of the seed's refitted plane."""
+    seed = fit_plane(depth, seed_mask, P1=P1, robust=True)
+    near = remaining & (_plane_distance(cloud, seed) < tolerance)
+    near |= seed_mask
+    _, labels = cv2.connectedComponents(near.view(np.uint8), connectivity=4)
+    touched = np.unique(labels[seed_mask])
+    mask = np.isin(labels, touched[touched > 0])
+    return _region(depth, mask, P1, fit_plane)
+
+
+def _region(depth: np.ndarray, mask: np.ndarray, P1: np.ndarray, fit_plane) -> PlaneRegion:
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    bbox = (int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1))
+    return PlaneRegion(mask=mask, bbox=bbox, fit=fit_plane(depth, mask, P1=P1, robust=True))
