@@ -201,13 +201,19 @@ class VirtualRig(CameraBase):
         names = {s.label_id: s.spec.label for s in surfaces}
         return GroundTruth(depth, labels, names)
 
-    def capture(self) -> Capture:
-        """Render and expose one raw frame (uint16, 12-bit) with its ground truth."""
+    def capture(self, *, seed: int | None = None, pose: int | None = None) -> Capture:
+        """Render and expose one raw frame (uint16, 12-bit) with its ground truth.
+
+        ``seed`` draws this frame's sensor noise from its own generator (so a frame is
+        reproducible from its seed alone, e.g. when a run is resumed); ``pose`` shows that
+        calibration pose instead of the next one.
+        """
         self._check_open()
         stamp = utc_timestamp()
-        irradiance, truth, facts = self.render()
+        irradiance, truth, facts = self.render(frame_index=pose)
+        rng = self._rng if seed is None else np.random.default_rng(seed)
         frame = self.sensor.expose(irradiance, exposure_ms=self.exposure_ms, gain=self.gain,
-                                   rng=self._rng)
+                                   rng=rng)
         self.frame_count += 1
         meta = {"exposure_ms": self.exposure_ms, "gain": self.gain, "timestamp_utc": stamp,
                 "frame_count": self.frame_count, "scene": self.scene.name, "seed": self.seed}
