@@ -1,0 +1,241 @@
+"""Unbiased sub-pixel disparity: iterative 1-D Lucas-Kanade with exact cubic B-spline warping.
+
+SGBM's sub-pixel step fits a parabola through three matching costs. That estimate is biased
+toward whole pixels ("pixel locking", up to ~0.25 px on a blurred random texture); on a
+fronto-parallel target every pixel shares the same fractional disparity and so the same bias,
+which region averaging cannot remove. A 30 µm stage step at 212.5 mm is ~0.011 px.
+
+:func:`refine_disparity` starts from the SGBM disparity and, per pixel, minimises the squared
+difference between the left view and the right view resampled at ``x - d`` over a window,
+linearising around each window pixel's own current disparity, for a few iterations:
+
+    d_new(x) = sum_W m g^2 d - m g r  /  sum_W m g^2,   r = L(x) - R(x - d),
+    g = (L'(x) + R'(x - d)) / 2,
+
+where ``sum_W`` is a box sum (``cv2.boxFilter``) and ``m`` the valid mask. Three choices keep it
+unbiased, each measured in ``benchmarks/subpixel_bias.py``:
+
+* **Exact interpolation.** ``cv2.remap`` quantises positions to 1/32 px, which alone would
+  bias by up to ~0.03 px, so the right view is resampled here with a cubic B-spline (prefiltered,
+  so it interpolates) written as a cubic polynomial per pixel: four coefficient images are
+  computed once, gathered at the integer part with an exact nearest-neighbour ``remap`` and
+  evaluated by Horner's rule at the fractional part, which also gives the derivative ``R'``
+  exactly. Keys' cubic convolution leaves ~0.01 px of bias, the B-spline ~0.0006 px.
+* **The same pre-filter on both views**: a light Gaussian blur (sigma 1 px) that removes the
+  frequencies interpolation handles worst and makes noise bias small, then subtraction of a local
+  mean (15 px box) so a gain/offset difference between the two lenses does not bias the fit.
+* **Left-anchored, one-sided warping**: the left view is never resampled, so each disparity
+  belongs to its own left pixel even on steep slopes (symmetric ±d/2 warping moves it by d/2, and
+  with mirrored interpolation phases it doubles the residual interpolation bias).
+
+Pixels without an SGBM disparity stay NaN (the left-right mask is kept); pixels whose estimate
+moves by more than ``max_change`` px, whose window has no texture, or whose match leaves the right
+view become NaN too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ocfn.errors import FrameError
+
+# Cubic B-spline: causal/anti-causal prefilter pole and its FIR truncation.
+_POLE = np.sqrt(3.0) - 2.0
+_PREFILTER_TAPS = 12  # |pole|**12 = 1.4e-7
+
+
+def _prefilter_kernel() -> np.ndarray:
+    n = np.arange(-_PREFILTER_TAPS, _PREFILTER_TAPS + 1)
+    k = _POLE ** np.abs(n)
+    return (k / k.sum()).astype(np.float32)[None, :]
+
+
+_PREFILTER = _prefilter_kernel()
+# Polynomial coefficients a0..a3 of the B-spline on [n, n+1] from the taps c[n-1..n+2].
+_BASIS = np.array([[1, 4, 1, 0], [-3, 0, 3, 0], [3, -6, 3, 0], [-1, 3, -3, 1]],
+                  dtype=np.float32) / 6.0
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Settings of :func:`refine_disparity`.
+
+    Attributes
+    ----------
+    iterations : int
+        Lucas-Kanade iterations (2 by default: from SGBM's start the mean error after 2 equals
+        that after 8 to 1e-5 px).
+    window : int
+        Odd side of the square aggregation window, px.
+    sigma : float
+        Gaussian pre-blur of both views, px (0 disables).
+    highpass : int
+        Side of the box whose local mean is subtracted from both views, px (0 disables).
+    max_change : float
+        Largest accepted move away from the SGBM disparity, px.
+    min_texture : float
+        Windows whose mean squared gradient is below this fraction of the image's are dropped.
+    tol : float
+        Stop early once no disparity moves by more than this, px.
+    """
+
+    iterations: int = 2
+    window: int = 9
+    sigma: float = 1.0
+    highpass: int = 15
+    max_change: float = 1.0
+    min_texture: float = 1e-3
+    tol: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+        if self.window < 1 or self.window % 2 == 0:
+            raise ValueError(f"window must be odd and >= 1, got {self.window}")
+        if self.highpass < 0 or (self.highpass and self.highpass % 2 == 0):
+            raise ValueError(f"highpass must be 0 or odd, got {self.highpass}")
+        if self.sigma < 0 or self.max_change <= 0:
+            raise ValueError("sigma must be >= 0 and max_change > 0")
+
+
+def _prepare(image: np.ndarray, params: RefineParams, name: str) -> np.ndarray:
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        image = cv2.cvtColor(np.ascontiguousarray(image.astype(np.float32)), code)
+    if image.ndim != 2 or image.dtype.kind not in "uif":
+        raise FrameError(f"{name}: must be a 2-D numeric image, got {image.dtype} {image.shape}")
+    out = image.astype(np.float32)
+    if image.dtype.kind == "f" and not np.isfinite(out).all():
+        raise FrameError(f"{name}: holds NaN or inf values")
+    if params.sigma > 0:
+        out = cv2.GaussianBlur(out, (0, 0), params.sigma, borderType=cv2.BORDER_REFLECT)
+    if params.highpass:
+        out = out - cv2.blur(out, (params.highpass, params.highpass),
+                             borderType=cv2.BORDER_REFLECT)
+    return out
+
+
+def bspline_coefficients(image: np.ndarray) -> list[np.ndarray]:
+    """Per-pixel cubic coefficients of the interpolating B-spline along x.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W), float32
+
+    Returns
+    -------
+    list of 4 ndarray, shape (H, W), float32
+        ``a0..a3`` such that the spline at ``x = n + f`` (``0 <= f <= 1``) is
+        ``a0[n] + a1[n] f + a2[n] f**2 + a3[n] f**3``.
+    """
+    c = cv2.filter2D(image, cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT)
+    return [cv2.filter2D(c, cv2.CV_32F, _BASIS[j][None, :], anchor=(1, 0),
+                         borderType=cv2.BORDER_REFLECT) for j in range(4)]
+
+
+def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+                     params: RefineParams = RefineParams()) -> np.ndarray:
+    """Refine a disparity map to unbiased sub-pixel precision.
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W)
+        The rectified views (any numeric dtype, grey or BGR; full bit depth is best: use the
+        rectified 12/16-bit data, not SGBM's 8-bit copy).
+    disparity : ndarray, shape (H, W), float, px
+        Starting disparity ``x_left - x_right`` (e.g. :func:`ocfn.stereo.compute_disparity`),
+        NaN where unknown; it must be within ~0.5 px of the truth where valid.
+    params : RefineParams
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32, px
+        Refined disparity, NaN where the input was NaN or the refinement was rejected.
+
+    Raises
+    ------
+    FrameError
+        Shapes differ or an image holds NaN/inf.
+    """
+    disparity = np.asarray(disparity, dtype=np.float32)
+    L = _prepare(left, params, "left view")
+    R = _prepare(right, params, "right view")
+    if L.shape != R.shape or L.shape != disparity.shape:
+        raise FrameError(f"refine_disparity needs equal shapes, got left {L.shape}, right "
+                         f"{R.shape}, disparity {disparity.shape}")
+    h, w = L.shape
+    valid = np.isfinite(disparity)
+    if not valid.any():
+        return np.full((h, w), np.nan, np.float32)
+    coeffs = bspline_coefficients(R)
+    # The left view's B-spline derivative at the pixel centres: (c[n+1] - c[n-1]) / 2.
+    grad_l = cv2.filter2D(cv2.filter2D(L, cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT),
+                          cv2.CV_32F, np.array([[-0.5, 0, 0.5]], np.float32),
+                          borderType=cv2.BORDER_REFLECT)
+    xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
+    rows = np.ascontiguousarray(
+        np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
+    d0 = disparity.copy()
+    d0[~valid] = 0
+    d = d0.copy()
+    win = (params.window, params.window)
+    for _ in range(params.iterations):
+        # x - d = (x - 1 - floor(d)) + (1 - frac(d)): the integer tap n and the fraction f in
+        # (0, 1], without forming x - d in float32 (which would round at ~1e-4 px).
+        whole = np.floor(d)
+        n = xs1 - whole
+        f = whole
+        f += 1
+        f -= d
+        inside = (n >= 1) & (n <= w - 3) & valid
+        a0, a1, a2, a3 = (cv2.remap(c, n, rows, cv2.INTER_NEAREST,
+                                    borderMode=cv2.BORDER_REPLICATE) for c in coeffs)
+        # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' + R'(x - d) = 2g, by Horner
+        value = a3 * f
+        value += a2
+        value *= f
+        value += a1
+        value *= f
+        value += a0
+        np.subtract(L, value, out=value)
+        slope = a3 * f
+        slope *= 3
+        slope += a2
+        slope += a2
+        slope *= f
+        slope += a1
+        slope += grad_l
+        slope *= inside
+        g2 = slope
+        # d_new = sum(g^2 d - g r) / sum(g^2) = sum(g2^2 d - 2 g2 r) / sum(g2^2)
+        gg = g2 * g2
+        value *= g2
+        value += value
+        num = gg * d
+        num -= value
+        num = cv2.boxFilter(num, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
+        den = cv2.boxFilter(gg, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
+        ok = inside & (den > 0)
+        den[~ok] = 1
+        step = num
+        step /= den
+        step -= d
+        step *= ok
+        np.clip(step, -params.max_change, params.max_change, out=step)
+        d += step
+        if float(np.abs(step).max()) < params.tol:
+            break
+    texture = cv2.boxFilter(grad_l * grad_l * inside, -1, win, normalize=True,
+                            borderType=cv2.BORDER_CONSTANT)
+    ref_level = float(np.mean(grad_l[valid] ** 2))
+    ok &= texture >= params.min_texture * ref_level
+    ok &= np.abs(d - d0) <= params.max_change
+    d[~ok] = np.nan
+    return d
+
+
+__all__ = ["RefineParams", "bspline_coefficients", "refine_disparity"]

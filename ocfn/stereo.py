@@ -1,0 +1,318 @@
+"""Semi-global block matching on a rectified pair, with a left-right consistency check.
+
+The search range comes from the rectified geometry and a working depth range
+(:func:`disparity_range`), never from a constant. Matching is OpenCV's ``StereoSGBM`` in
+``MODE_SGBM_3WAY``, chosen by measurement on this 2-core machine (1200x1200 views, 96
+disparities, block 5): 3WAY 111 ms (the only mode that uses both cores), SGBM 359 ms, HH4 337 ms
+and HH 780 ms, and the HH modes hold ~0.47 GB more memory. The left-right check is SGBM's own
+(``disp12MaxDiff``): the right view's disparity is taken from the same cost volume and a pixel is
+dropped when the two disagree by more than ``disp12_max_diff`` px — Hirschmüller's check at no
+extra matching cost. ``lr_check="full"`` runs a second matcher on the right view instead.
+
+Disparities are ``x_left - x_right`` in px on the left view's grid, float32, NaN where unknown.
+SGBM's own sub-pixel value (a parabola through three costs) is biased toward whole pixels; see
+:mod:`ocfn.refine` for the unbiased refinement.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ocfn.errors import FrameError, NoStereoMatchesError
+from ocfn.rectify import StereoGeometry
+
+DEFAULT_DEPTH_RANGE_MM = (150.0, 500.0)
+"""Working depth range used when neither the caller nor the calibration's metadata gives one:
+150 mm to 500 mm, which spans the paper's tests (212.5 mm resolution target, cards 220-270 mm)
+with room on both sides (96 disparities for the reference rig)."""
+
+MAX_NUM_DISPARITIES = 512
+
+_MODES = {
+    "3way": cv2.StereoSGBM_MODE_SGBM_3WAY,
+    "sgbm": cv2.StereoSGBM_MODE_SGBM,
+    "hh": cv2.StereoSGBM_MODE_HH,
+    "hh4": cv2.StereoSGBM_MODE_HH4,
+}
+
+
+@dataclass(frozen=True)
+class DisparityRange:
+    """The disparity search range of SGBM, px: ``[min_disparity, min_disparity + num)``."""
+
+    min_disparity: int
+    num_disparities: int
+
+    def __post_init__(self) -> None:
+        if self.num_disparities <= 0 or self.num_disparities % 16:
+            raise ValueError(
+                f"num_disparities must be a positive multiple of 16, got {self.num_disparities}")
+
+    @property
+    def max_disparity(self) -> int:
+        """The largest disparity searched, px."""
+        return self.min_disparity + self.num_disparities - 1
+
+
+@dataclass(frozen=True)
+class StereoParams:
+    """SGBM settings. ``P1``/``P2`` are scaled by the channels and the block area.
+
+    Attributes
+    ----------
+    block_size : int
+        Odd matching block size, px.
+    p1, p2 : float
+        Smoothness penalties per channel and block pixel: SGBM gets
+        ``P1 = p1 * channels * block_size**2`` (small disparity changes) and likewise ``P2``
+        (large ones), OpenCV's recommended 8 and 32.
+    uniqueness_ratio : int
+        Margin in % by which the best cost must beat the second best.
+    speckle_window, speckle_range : int
+        Speckle filter: regions of up to ``speckle_window`` px whose disparity varies by more
+        than ``speckle_range`` px are removed (0 disables).
+    disp12_max_diff : int
+        Left-right check tolerance, px (negative disables the check).
+    pre_filter_cap : int
+        Clip of SGBM's x-derivative pre-filter.
+    mode : str
+        ``"3way"`` (default, both cores), ``"sgbm"``, ``"hh"`` or ``"hh4"``.
+    lr_check : str
+        ``"internal"`` (SGBM's own check through ``disp12_max_diff``) or ``"full"`` (a second
+        matcher on the right view; about twice the time).
+    margin_px : int
+        Disparities added on both sides of the range computed from the depth range.
+    min_texture : float
+        Pixels whose block (``block_size`` square) of the 8-bit matching image has a standard
+        deviation below this many grey levels are dropped: on a flat or saturated patch every
+        disparity costs the same and SGBM would still report one.
+    """
+
+    block_size: int = 5
+    p1: float = 8.0
+    p2: float = 32.0
+    uniqueness_ratio: int = 10
+    speckle_window: int = 100
+    speckle_range: int = 2
+    disp12_max_diff: int = 1
+    pre_filter_cap: int = 63
+    mode: str = "3way"
+    lr_check: str = "internal"
+    margin_px: int = 2
+    min_texture: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.block_size < 1 or self.block_size % 2 == 0:
+            raise ValueError(f"block_size must be odd and >= 1, got {self.block_size}")
+        if self.mode not in _MODES:
+            raise ValueError(f"mode must be one of {sorted(_MODES)}, got {self.mode!r}")
+        if self.lr_check not in ("internal", "full"):
+            raise ValueError(f"lr_check must be 'internal' or 'full', got {self.lr_check!r}")
+        if not 0 < self.p1 < self.p2:
+            raise ValueError(f"need 0 < p1 < p2, got p1={self.p1}, p2={self.p2}")
+
+
+def _depth_range(depth_range_mm, metadata) -> tuple[float, float]:
+    if depth_range_mm is None and isinstance(metadata, Mapping):
+        depth_range_mm = metadata.get("depth_range_mm")
+    if depth_range_mm is None:
+        return DEFAULT_DEPTH_RANGE_MM
+    try:
+        zmin, zmax = (float(v) for v in depth_range_mm)
+    except (TypeError, ValueError):
+        raise ValueError(f"depth_range_mm must be (min, max) in mm, got {depth_range_mm!r}") \
+            from None
+    if not (math.isfinite(zmin) and math.isfinite(zmax) and 0 < zmin < zmax):
+        raise ValueError(f"depth_range_mm must satisfy 0 < min < max, got {depth_range_mm!r}")
+    return zmin, zmax
+
+
+def disparity_range(geometry: StereoGeometry, depth_range_mm=None, metadata=None, *,
+                    margin_px: int = 2) -> DisparityRange:
+    """The SGBM search range for a working depth range.
+
+    ``d = fx * B / Z - doffs`` (px) at both ends of the range, widened by ``margin_px`` and
+    rounded out to a multiple of 16 disparities.
+
+    Parameters
+    ----------
+    geometry : StereoGeometry
+        ``fx`` (px), baseline (mm) and ``doffs`` of the rectified pair.
+    depth_range_mm : (float, float), optional
+        Nearest and farthest depth of interest, mm. Else ``metadata["depth_range_mm"]``, else
+        :data:`DEFAULT_DEPTH_RANGE_MM`.
+    metadata : mapping, optional
+        The calibration's metadata.
+    margin_px : int
+
+    Returns
+    -------
+    DisparityRange
+
+    Raises
+    ------
+    ValueError
+        A malformed depth range, or one that needs more than 512 disparities.
+    """
+    zmin, zmax = _depth_range(depth_range_mm, metadata)
+    d_far = float(geometry.disparity_for_depth(zmax))
+    d_near = float(geometry.disparity_for_depth(zmin))
+    lo = math.floor(d_far) - margin_px
+    num = 16 * math.ceil((math.ceil(d_near) + margin_px - lo + 1) / 16)
+    if num > MAX_NUM_DISPARITIES:
+        raise ValueError(
+            f"depth range {zmin}-{zmax} mm needs {num} disparities (fx {geometry.fx_px:.1f} px, "
+            f"baseline {geometry.baseline_mm} mm): more than {MAX_NUM_DISPARITIES}; pass a "
+            "narrower depth_range_mm")
+    return DisparityRange(lo, num)
+
+
+def _grey_float(image: np.ndarray, name: str) -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype not in (np.uint8, np.uint16, np.float32, np.float64):
+        raise FrameError(f"{name}: must be uint8, uint16 or float, got dtype {image.dtype}")
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        src = image if image.dtype != np.float64 else image.astype(np.float32)
+        image = cv2.cvtColor(np.ascontiguousarray(src), code)
+    elif image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if image.ndim != 2:
+        raise FrameError(f"{name}: must be (H, W) or (H, W, 3|4), got shape {image.shape}")
+    if image.dtype.kind == "f" and not np.isfinite(image).all():
+        raise FrameError(f"{name}: holds NaN or inf values")
+    return image
+
+
+def prepare_pair(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Grey uint8 versions of a rectified pair for SGBM, with one common intensity scale.
+
+    uint8 grey input is returned as it is. Anything else (12-bit data in uint16, float, colour)
+    is converted to grey and mapped linearly so that the 0.1 and 99.9 percentiles of both
+    views together span 0..255 (the same map for both views keeps their relation).
+
+    Raises
+    ------
+    FrameError
+        The views differ in size, have an unsupported dtype or shape, or hold NaN/inf.
+    """
+    gl = _grey_float(left, "left view")
+    gr = _grey_float(right, "right view")
+    if gl.shape != gr.shape:
+        raise FrameError(f"left view is {gl.shape[1]}x{gl.shape[0]} px but right view is "
+                         f"{gr.shape[1]}x{gr.shape[0]} px")
+    if gl.dtype == np.uint8 and gr.dtype == np.uint8:
+        return np.ascontiguousarray(gl), np.ascontiguousarray(gr)
+    step = max(1, int(math.sqrt(gl.size / 250_000)))
+    sample = np.concatenate([gl[::step, ::step].ravel(), gr[::step, ::step].ravel()])
+    lo, hi = np.percentile(sample.astype(np.float32), [0.1, 99.9])
+    scale = 255.0 / (hi - lo) if hi > lo else 0.0
+    out = []
+    for g in (gl, gr):
+        out.append(cv2.convertScaleAbs(g.astype(np.float32, copy=False) - np.float32(lo),
+                                       alpha=scale))
+    return out[0], out[1]
+
+
+def _matcher(search: DisparityRange, params: StereoParams, channels: int = 1):
+    area = channels * params.block_size ** 2
+    return cv2.StereoSGBM_create(
+        minDisparity=search.min_disparity, numDisparities=search.num_disparities,
+        blockSize=params.block_size, P1=int(round(params.p1 * area)),
+        P2=int(round(params.p2 * area)), disp12MaxDiff=params.disp12_max_diff,
+        preFilterCap=params.pre_filter_cap, uniquenessRatio=params.uniqueness_ratio,
+        speckleWindowSize=params.speckle_window, speckleRange=params.speckle_range,
+        mode=_MODES[params.mode])
+
+
+def compute_disparity(left: np.ndarray, right: np.ndarray, search: DisparityRange,
+                      params: StereoParams = StereoParams()) -> np.ndarray:
+    """SGBM disparity of a rectified pair, left-right checked.
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W) or (H, W, 3|4)
+        Rectified views, uint8/uint16/float (colour is converted to grey; see
+        :func:`prepare_pair`).
+    search : DisparityRange
+        From :func:`disparity_range`.
+    params : StereoParams
+
+    Returns
+    -------
+    disparity : ndarray, shape (H, W), float32, px
+        ``x_left - x_right`` on the left view's grid (SGBM's 1/16-px values); NaN where SGBM
+        found no match, the left-right check failed, or the search window leaves the image.
+        All-NaN when nothing matched (see :func:`require_matches`).
+    """
+    l8, r8 = prepare_pair(left, right)
+    matcher = _matcher(search, params)
+    raw = matcher.compute(l8, r8)
+    disp = raw.astype(np.float32) * np.float32(1 / 16)
+    invalid = raw < search.min_disparity * 16
+    if params.lr_check == "full":
+        # The right view's disparity: match the mirrored pair (flipped right view as the
+        # reference); disparities stay positive and the search range is the same.
+        right_matcher = _matcher(search, StereoParams(**{**params.__dict__,
+                                                         "disp12_max_diff": -1}))
+        raw_r = right_matcher.compute(np.ascontiguousarray(r8[:, ::-1]),
+                                      np.ascontiguousarray(l8[:, ::-1]))[:, ::-1]
+        disp_r = np.where(raw_r < search.min_disparity * 16, np.float32(np.nan),
+                          raw_r.astype(np.float32) / 16)
+        h, w = disp.shape
+        xs = np.arange(w, dtype=np.float32)[None, :] - np.where(invalid, 0, disp)
+        xr = np.clip(np.rint(xs).astype(np.intp), 0, w - 1)
+        back = np.take_along_axis(disp_r, xr, axis=1)
+        invalid |= (xs < 0) | ~(np.abs(back - disp) <= max(params.disp12_max_diff, 0) + 0.5)
+    if params.min_texture > 0:
+        invalid |= _local_std(l8, params.block_size) < params.min_texture
+    disp[invalid] = np.nan
+    return disp
+
+
+def _local_std(image: np.ndarray, size: int) -> np.ndarray:
+    f = image.astype(np.float32)
+    mean = cv2.blur(f, (size, size), borderType=cv2.BORDER_REFLECT)
+    sq = cv2.blur(f * f, (size, size), borderType=cv2.BORDER_REFLECT)
+    sq -= mean * mean
+    np.maximum(sq, 0, out=sq)
+    return np.sqrt(sq)
+
+
+def valid_fraction(disparity: np.ndarray) -> float:
+    """Fraction of pixels with a finite disparity, in [0, 1]."""
+    return float(np.isfinite(disparity).mean()) if disparity.size else 0.0
+
+
+def require_matches(disparity: np.ndarray, *, min_fraction: float = 0.0) -> np.ndarray:
+    """Return ``disparity`` unchanged, or raise when it has (almost) no valid pixel.
+
+    Raises
+    ------
+    NoStereoMatchesError
+        No finite disparity at all, or fewer than ``min_fraction`` of the pixels.
+    """
+    frac = valid_fraction(disparity)
+    if frac == 0.0 or frac < min_fraction:
+        raise NoStereoMatchesError(
+            f"stereo matching found valid disparities on {100 * frac:.3f} % of "
+            f"{disparity.shape[1]}x{disparity.shape[0]} px (need > {100 * min_fraction:.3f} %): "
+            "no texture, wrong depth range, or views that do not overlap")
+    return disparity
+
+
+__all__ = [
+    "DEFAULT_DEPTH_RANGE_MM",
+    "DisparityRange",
+    "StereoParams",
+    "compute_disparity",
+    "disparity_range",
+    "prepare_pair",
+    "require_matches",
+    "valid_fraction",
+]

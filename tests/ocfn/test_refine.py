@@ -1,0 +1,127 @@
+"""Sub-pixel refinement: unbiased on fronto-parallel and slanted planes, mask kept."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ocfn.errors import FrameError
+from ocfn.refine import RefineParams, bspline_coefficients, refine_disparity
+from ocfn.stereo import DisparityRange, compute_disparity
+
+
+def texture(rng, n=300, fmax=1.2):
+    """A band-limited random texture as a function of (x, y): exact at any position."""
+    ang = rng.uniform(0, 2 * np.pi, n)
+    freq = fmax * np.sqrt(rng.uniform(0.02, 1, n))
+    u, v, ph = freq * np.cos(ang), freq * np.sin(ang), rng.uniform(0, 2 * np.pi, n)
+    amp = rng.uniform(0.5, 1, n)
+
+    def at(x, y):
+        out = np.zeros(np.broadcast(x, y).shape)
+        for k in range(n):
+            out += amp[k] * np.cos(u[k] * x + v[k] * y + ph[k])
+        return out
+
+    return at
+
+
+def render(h, w, right_disparity, rng, *, noise=0.0, gain=1.0, offset=0.0):
+    """12-bit pair; ``right(x) = texture(x + d_R(x))`` with d_R on the right view's grid."""
+    tex = texture(rng)
+    yy, xx = np.mgrid[:h, :w].astype(np.float64)
+    left, right = tex(xx, yy), tex(xx + right_disparity, yy)
+    sd = left.std()
+    out = []
+    for im, g, o in ((left, 1.0, 0.0), (right, gain, offset)):
+        im = 2048 + im / sd * 400
+        im = g * im + o + rng.normal(0, noise, im.shape)
+        out.append(np.clip(np.round(im), 0, 4095).astype(np.uint16))
+    return out[0], out[1]
+
+
+CORE = (slice(12, -12), slice(40, -12))
+
+
+def test_fronto_parallel_plane_unbiased_at_every_fraction(rng):
+    raw_errors, refined_errors = [], []
+    for frac in np.arange(0.0, 1.0, 0.1):
+        true = 20.0 + frac
+        left, right = render(100, 220, true, rng, noise=2.0)
+        sgbm = compute_disparity(left, right, DisparityRange(16, 16))
+        refined = refine_disparity(left, right, sgbm)
+        assert np.isfinite(refined[CORE]).mean() > 0.98
+        raw_errors.append(np.nanmean(sgbm[CORE]) - true)
+        refined_errors.append(np.nanmean(refined[CORE]) - true)
+    refined_errors = np.abs(refined_errors)
+    assert refined_errors.max() < 0.01, refined_errors
+    assert np.abs(raw_errors).max() > 0.03  # SGBM's parabola locks to whole pixels
+    assert np.abs(raw_errors).max() > 5 * refined_errors.max()
+
+
+def test_slanted_plane_follows_the_slope(rng):
+    h, w = 100, 240
+    a, b = 18.0, 0.02  # d_L(x_l) = a + b x_l, about 0.02 px per px (a steep incline)
+    xx = np.arange(w, dtype=np.float64)[None, :].repeat(h, 0)
+    d_right = (a + b * xx) / (1 - b)  # the same surface on the right view's grid
+    left, right = render(h, w, d_right, rng, noise=1.0)
+    truth = a + b * xx
+    sgbm = compute_disparity(left, right, DisparityRange(16, 16))
+    refined = refine_disparity(left, right, sgbm)
+    err = (refined - truth)[CORE]
+    assert abs(np.nanmean(err)) < 0.01
+    assert np.nanstd(err) < 0.05
+    # the fitted slope is right: disparity belongs to its own left pixel
+    ok = np.isfinite(refined[CORE])
+    slope = np.polyfit(xx[CORE][ok], refined[CORE][ok], 1)[0]
+    assert slope == pytest.approx(b, abs=5e-4)
+
+
+def test_gain_and_offset_between_views_do_not_bias(rng):
+    left, right = render(100, 220, 20.37, rng, noise=1.0, gain=1.15, offset=-150.0)
+    sgbm = compute_disparity(left, right, DisparityRange(16, 16))
+    refined = refine_disparity(left, right, sgbm)
+    assert abs(np.nanmean(refined[CORE]) - 20.37) < 0.01
+
+
+def test_mask_kept_and_bad_starts_rejected(rng):
+    left, right = render(80, 160, 20.5, rng)
+    start = np.full((80, 160), 20.4, np.float32)
+    start[:, :30] = np.nan
+    start[40:50, 60:70] = 25.0  # 4.5 px off: cannot converge within max_change
+    refined = refine_disparity(left, right, start)
+    assert np.isnan(refined[:, :30]).all()
+    assert np.isnan(refined[42:48, 62:68]).all()
+    good = refined[5:35, 80:-10]
+    assert np.abs(good - 20.5).max() < 0.05
+    assert np.isnan(refine_disparity(left, right, np.full((80, 160), np.nan))).all()
+
+
+def test_flat_image_is_rejected_not_invented():
+    flat = np.full((60, 100), 1000, np.uint16)
+    out = refine_disparity(flat, flat, np.full((60, 100), 20.0, np.float32))
+    assert np.isnan(out).all()
+
+
+def test_bspline_interpolates_and_is_exact_on_cubics():
+    x = np.arange(40, dtype=np.float32)
+    img = np.tile(np.sin(0.3 * x), (3, 1)).astype(np.float32)
+    a = bspline_coefficients(img)
+    assert np.allclose(a[0][:, 5:-5], img[:, 5:-5], atol=1e-5)  # passes through the samples
+    n, f = 17, 0.37
+    value = a[0][1, n] + a[1][1, n] * f + a[2][1, n] * f ** 2 + a[3][1, n] * f ** 3
+    assert value == pytest.approx(np.sin(0.3 * (n + f)), abs=2e-4)
+
+
+def test_input_validation(rng):
+    a = np.zeros((20, 30), np.float32)
+    with pytest.raises(FrameError, match="equal shapes"):
+        refine_disparity(a, a, np.zeros((20, 31)))
+    bad = a.copy()
+    bad[0, 0] = np.nan
+    with pytest.raises(FrameError, match="NaN or inf"):
+        refine_disparity(bad, a, a)
+    with pytest.raises(ValueError, match="odd"):
+        RefineParams(window=4)
+    with pytest.raises(ValueError, match="iterations"):
+        RefineParams(iterations=0)
