@@ -18,7 +18,7 @@ import time
 from stage import messages as m
 from stage.api import DeviceInfo, StageStatus
 from stage.connection import AptConnection
-from stage.errors import LimitError, MotionError, StageError, StageTimeoutError
+from stage.errors import LimitError, MotionError, ProtocolError, StageError, StageTimeoutError
 from stage.messages import BIT, MsgId
 from stage.transport import Transport, open_transport
 from stage.units import (
@@ -61,15 +61,22 @@ class KDC101:
         Added to every motion time budget.
     updates : bool
         Ask for periodic status (about 10 Hz) and keep it alive while the connection is open.
+    speedup : float
+        How much faster than real time the controller's clock runs (1 for hardware; a
+        simulator's ``time_scale``): motion budgets are divided by it, the margin is not.
     """
 
     def __init__(self, transport: Transport, *, actuator: str | ActuatorProfile = "Z925",
                  url: str = "", reply_timeout_s: float = 0.5, tries: int = 4,
-                 tolerance_um: float = 0.5, margin_s: float = 1.0, updates: bool = False):
-        if reply_timeout_s <= 0 or tries < 1 or tolerance_um <= 0 or margin_s < 0:
+                 tolerance_um: float = 0.5, margin_s: float = 1.0, updates: bool = False,
+                 speedup: float = 1.0):
+        if reply_timeout_s <= 0 or tries < 1 or tolerance_um <= 0 or margin_s < 0 or \
+                not speedup > 0:
             raise StageError(
                 f"bad driver settings: reply_timeout_s={reply_timeout_s} (> 0), tries={tries} "
-                f"(>= 1), tolerance_um={tolerance_um} (> 0), margin_s={margin_s} (>= 0)")
+                f"(>= 1), tolerance_um={tolerance_um} (> 0), margin_s={margin_s} (>= 0), "
+                f"speedup={speedup} (> 0)")
+        self.speedup = float(speedup)
         self.profile = get_actuator(actuator)
         self.url = url
         self.reply_timeout_s = reply_timeout_s
@@ -204,10 +211,17 @@ class KDC101:
         with self._lock:
             frame = self._request(m.command(MsgId.MOT_REQ_VELPARAMS, m.CHANNEL),
                                   MsgId.MOT_GET_VELPARAMS, "the velocity parameters")
-            p = m.unpack_velparams(frame.data or b"")
-            self._velocity_mm_s = velocity_from_apt(p.max_velocity, self.profile)
-            self._acceleration_mm_s2 = acceleration_from_apt(p.acceleration, self.profile)
-            return self._velocity_mm_s, self._acceleration_mm_s2
+            for _ in range(self.tries):
+                p = m.unpack_velparams(frame.data or b"")
+                v = velocity_from_apt(p.max_velocity, self.profile)
+                a = acceleration_from_apt(p.acceleration, self.profile)
+                if 0 < v <= 2 * self.profile.max_velocity_mm_s and 0 < a <= 100:
+                    self._velocity_mm_s, self._acceleration_mm_s2 = v, a
+                    return v, a
+                frame = self._request(m.command(MsgId.MOT_REQ_VELPARAMS, m.CHANNEL),
+                                      MsgId.MOT_GET_VELPARAMS, "the velocity parameters")
+            raise ProtocolError(f"implausible velocity parameters from the controller: "
+                                f"{v:.4g} mm/s, {a:.4g} mm/s²")
 
     def set_velocity_params(self, velocity_mm_s: float,
                             acceleration_mm_s2: float) -> tuple[float, float]:
@@ -245,7 +259,8 @@ class KDC101:
         after = self.conn.snapshot(MsgId.MOT_MOVE_STOPPED)
         self.conn.send(m.command(MsgId.MOT_MOVE_STOP, m.CHANNEL, 1 if immediate else 2))
         budget = self.margin_s + self.reply_timeout_s + \
-            (0 if immediate else 1.5 * self._velocity_mm_s / self._acceleration_mm_s2)
+            (0 if immediate else 1.5 * self._velocity_mm_s / self._acceleration_mm_s2
+             / self.speedup)
         deadline = time.monotonic() + budget
         while True:
             try:
@@ -290,17 +305,17 @@ class KDC101:
             self._check_target(target, f"target (current position + {distance_mm} mm)")
             return self._move_counts(mm_to_counts(target, self.profile), target)
 
+    def _budget_s(self, distance_counts: int) -> float:
+        """Time allowed for a move: 1.5 × its trapezoidal duration + the margin."""
+        duration = move_duration_s(self._mm(abs(distance_counts)), self._velocity_mm_s,
+                                   self._acceleration_mm_s2)
+        return 1.5 * duration / self.speedup + self.margin_s
+
     def _move_counts(self, target: int, target_mm: float) -> float:
-        start = self._position_counts()
-        distance = self._mm(abs(target - start))
-        budget = 1.5 * move_duration_s(distance, self._velocity_mm_s, self._acceleration_mm_s2) \
-            + self.margin_s
-        what = f"the end of the move to {target_mm:.6f} mm"
         command = m.command(MsgId.MOT_MOVE_ABSOLUTE, data=m.pack_chan_i32(target))
         try:
-            return self._run_motion(command, what, budget, lambda st: self._arrived(st, target),
-                                    target_mm)
-        except BaseException:
+            return self._run_move(command, target, target_mm)
+        except BaseException:  # a timeout, a fault, Ctrl-C: never leave the motor running
             self._safe_stop()
             raise
 
@@ -314,44 +329,71 @@ class KDC101:
                 return self._mm(counts)
         return None
 
-    def _run_motion(self, command: bytes, what: str, budget: float, arrived, target_mm) -> float:
-        """Send a move, wait for its end, verify; resend if the command was lost or garbled."""
+    def _run_move(self, command: bytes, target: int, target_mm: float) -> float:
+        """Send a move, wait for its end, verify; resend if the command was lost or garbled.
+
+        The deadline starts at the budget for the whole distance and is pushed out, to the
+        budget for what is left, only while polls show the stage getting closer; a stall keeps
+        its deadline. A status off the straight path from start to target means the command was
+        garbled on the way (the protocol has no checksum): the motor is stopped and the command
+        sent again. A limit switch or motion error met on the path is a :class:`MotionError`.
+        """
+        what = f"the end of the move to {target_mm:.6f} mm"
+        start = self._position_counts()
+        slack = self.tolerance_counts + 2
+        budget = self._budget_s(target - start)
         deadline = time.monotonic() + budget
+        best = abs(target - start)
         after = self.conn.snapshot(*_END_OF_MOVE)
         self.conn.send(command)
         sends = 1
+
+        def on_path(counts: int) -> bool:
+            return min(start, target) - slack <= counts <= max(start, target) + slack
+
         while True:
             remaining = deadline - time.monotonic()
             try:
                 frame = self.conn.wait_for(after, max(0.0, min(POLL_S, remaining)), what)
                 st = m.unpack_dcstatus(frame.data) if frame.data else None
                 if st is None or not st.bits & m.MOVING_MASK:
-                    pos = arrived(st)
+                    pos = self._arrived(st, target)
                     if pos is not None:
                         return pos
             except StageTimeoutError:
                 pass
             st = self._status()
-            if st.bits & m.MOVING_MASK:
+            here = st.position
+            garbled = not on_path(here)
+            if st.bits & m.MOVING_MASK and not garbled:
+                if abs(target - here) < best - slack:  # progress: allow for what is left
+                    best = abs(target - here)
+                    deadline = max(deadline, time.monotonic() + self._budget_s(target - here))
                 if time.monotonic() > deadline:
                     raise StageTimeoutError(
                         f"timed out after {budget:.2f} s waiting for {what}: the motor still "
-                        f"reports motion at {self._mm(st.position):.6f} mm "
+                        f"reports motion at {self._mm(here):.6f} mm "
                         f"({', '.join(m.status_flags(st.bits))}); stopped it")
                 continue
-            pos = arrived(st)
-            if pos is not None:
-                return pos  # arrived, the end-of-move message was lost on the way
-            if st.bits & _TROUBLE:
-                raise MotionError(
-                    f"the move to {target_mm:.6f} mm ended at {self._mm(st.position):.6f} mm: "
-                    f"{', '.join(n for n in m.status_flags(st.bits & _TROUBLE))}")
-            if sends >= MAX_SENDS or time.monotonic() > deadline:
+            if not st.bits & m.MOVING_MASK:
+                pos = self._arrived(st, target)
+                if pos is not None:
+                    return pos  # arrived; the end-of-move message was lost on the way
+                if st.bits & _TROUBLE and not garbled:
+                    raise MotionError(
+                        f"the move to {target_mm:.6f} mm ended at {self._mm(here):.6f} mm: "
+                        f"{', '.join(m.status_flags(st.bits & _TROUBLE))}")
+            if sends >= MAX_SENDS:
                 raise MotionError(
                     f"the move to {target_mm:.6f} mm did not arrive: the counter reads "
-                    f"{self._mm(st.position):.6f} mm after {sends} commands")
+                    f"{self._mm(here):.6f} mm after {sends} commands")
+            if st.bits & m.MOVING_MASK:
+                self.stop(immediate=True)  # heading somewhere else: a garbled command
+            start = self._position_counts()
+            best = abs(target - start)
+            deadline = time.monotonic() + self._budget_s(target - start)
             after = self.conn.snapshot(*_END_OF_MOVE)
-            self.conn.send(command)  # lost or garbled on the way: absolute moves can be resent
+            self.conn.send(command)  # lost or garbled: an absolute move can be sent again
             sends += 1
 
     def home(self) -> None:
@@ -360,7 +402,7 @@ class KDC101:
             self.conn.raise_pending_fault()
             worst = self.profile.travel_mm + 2 * self.profile.home_offset_mm + 0.2
             budget = 1.5 * (worst / self._home_velocity_mm_s + 2 * self._home_velocity_mm_s /
-                            self._acceleration_mm_s2) + self.margin_s
+                            self._acceleration_mm_s2) / self.speedup + self.margin_s
             try:
                 self._home(budget)
             except BaseException:
@@ -407,13 +449,17 @@ def open_stage(url: str, *, actuator: str | ActuatorProfile = "Z925", **options)
     URLs: a serial device path or ``serial:///dev/ttyUSB0``; ``sim://`` with options such as
     ``sim://?seed=1&noise_um=0.05``; ``spy://<url>`` to log traffic. Keyword options go to
     :class:`KDC101`. With ``sim://`` the simulator's own actuator follows ``actuator`` unless the
-    URL names one.
+    URL names one, and the driver's motion budgets follow the simulator's ``time_scale``.
     """
     name = get_actuator(actuator).name
     simulated = url.startswith("sim://") or url.startswith("spy://sim://")
     if simulated and "actuator=" not in url and name != "Z925":
         url = url + ("&" if "?" in url else "?") + f"actuator={name}"
     transport: Transport = open_transport(url)
+    if simulated and "speedup" not in options:
+        from stage.simlink import parse_sim_url
+
+        options["speedup"] = parse_sim_url(url.removeprefix("spy://"))[0].time_scale
     return KDC101(transport, actuator=actuator, url=url, **options).open()
 
 

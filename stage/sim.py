@@ -144,6 +144,7 @@ class SimKDC101:
         if self.updates and now >= self._next_update:
             self._next_update = now + UPDATE_PERIOD_S
             if self.unacked < UNACKED_LIMIT:
+                self.unacked += 1
                 out.append(self._status_frame(MsgId.MOT_GET_DCSTATUSUPDATE, now))
         return out
 

@@ -12,7 +12,7 @@ from stage.kdc101 import KDC101
 def sim_stage():
     """A driver opened on a fast simulator; yields ``(stage, transport)``."""
     transport = make_sim()
-    stage = KDC101(transport, url="sim://", margin_s=0.5).open()
+    stage = KDC101(transport, url="sim://", margin_s=0.3, reply_timeout_s=0.1, speedup=50).open()
     try:
         yield stage, transport
     finally:
