@@ -245,6 +245,13 @@ def verdict_lines(analysis: dict[str, Any]) -> list[str]:
                      f"{card['u_mm']:.3f} mm (nominal {card['nominal_mm']:.1f}, error "
                      f"{card['error_pct']:+.3f} %{truth}), flatness "
                      f"{card['flatness_um']:.0f} um: {card['status']}")
+    fit = analysis.get("calibration_fit")
+    if fit and fit.get("rms_px") is not None:
+        lines.append(f"  calibration: RMS {fit['rms_px']:.3f} px over {fit['frames_used']} frames, "
+                     f"baseline {fit['baseline_mm']:.4f} mm ({fit['baseline_error_pct']:+.3f} %), "
+                     f"fx {fit['fx_px']:.1f} px ({fit['fx_error_pct']:+.3f} %) -> {fit['file']}")
+    elif fit:
+        lines.append(f"  calibration: failed: {fit.get('error')}")
     for c in analysis.get("criteria", []):
         measured = "n/a" if c["measured"] is None else f"{c['measured']:.6g}"
         lines.append(f"  {c['name']}: {measured} {c['unit']} {c['comparison']} {c['limit']}: "

@@ -32,7 +32,7 @@ from inspection.plans import (
     Settle,
     Summarise,
 )
-from inspection.recipe import Recipe, SweepSpec
+from inspection.recipe import CaptureSpec, Recipe, SweepSpec
 from inspection.store import RunStore
 
 
@@ -172,6 +172,9 @@ class Runner:
     def summarise(self, message: Summarise) -> None:
         from inspection.analysis.run import write_analysis
 
+        if isinstance(self.ctx.recipe.protocol, CaptureSpec):
+            self.ctx.store.manifest["calibration_fit"] = solve_calibration(self.ctx)
+            self.ctx.store.save()
         write_analysis(self.ctx.store, self.ctx.recipe)
 
     def _begin(self, step: int | None) -> None:
@@ -179,6 +182,36 @@ class Runner:
         self.ctx.step_started = time.perf_counter()
         if self.ctx.progress is not None and step is not None:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
+
+
+def solve_calibration(ctx: RunContext) -> dict[str, Any]:
+    """Calibrate from the run's board frames (``inspection.calibrate``) into ``calibrated.json``.
+
+    Returns the fit's summary for the manifest: RMS reprojection error, frames used and failed,
+    and the baseline and fx found beside those of the calibration the run started with.
+    """
+    from inspection.calibrate import Layout, calibrate_stereo
+    from inspection.errors import CameraError
+    from inspection.store import read_frame
+    from ocfn.calibration import save_calibration
+
+    spec = ctx.recipe.protocol
+    frames = [(path, read_frame(ctx.store.path(path)))
+              for entry in ctx.store.manifest["steps"] for path in entry.get("frames", [])]
+    try:
+        fit = calibrate_stereo(frames, board=spec.board, square_mm=spec.square_mm,
+                               layout=Layout.from_calibration(ctx.calibration))
+    except CameraError as exc:
+        return {"rms_px": None, "error": str(exc), "frames_used": 0}
+    save_calibration(fit.calibration, ctx.store.path("calibrated.json"))
+    ref, new = ctx.calibration, fit.calibration
+    fx_ref, fx_new = float(ref.left.K[0][0]), float(new.left.K[0][0])
+    return {"file": "calibrated.json", "rms_px": fit.rms_px, "frames_used": len(fit.used),
+            "failed": fit.failed, "baseline_mm": float(new.baseline_mm),
+            "reference_baseline_mm": float(ref.baseline_mm),
+            "baseline_error_pct": 100.0 * (new.baseline_mm - ref.baseline_mm) / ref.baseline_mm,
+            "fx_px": fx_new, "reference_fx_px": fx_ref,
+            "fx_error_pct": 100.0 * (fx_new - fx_ref) / fx_ref}
 
 
 def depth_against_truth(depth: np.ndarray, truth: np.ndarray) -> dict[str, float | None]:

@@ -78,6 +78,7 @@ def analyse(manifest: dict[str, Any], recipe: Recipe) -> dict[str, Any]:
         values = {"valid_fraction": (steps[0].get("valid_fraction"), None),
                   "max_flatness_um": (max(ptv) if ptv else None, None)}
     elif recipe.kind == "calibration_capture":
+        out["calibration_fit"] = manifest.get("calibration_fit")
         values = {"frames_captured": (float(len(steps)), None),
                   "rms_reprojection_px": (manifest.get("calibration_fit", {}).get("rms_px"),
                                           None)}
