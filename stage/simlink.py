@@ -82,7 +82,11 @@ class SimLink:
         self.log.frames += 1
         if self.faults.rate <= 0 or self._rng.random() >= self.faults.rate:
             return raw, now
-        kind = self._rng.choice(self.faults.kinds)
+        kinds = self.faults.kinds if direction == "out" else \
+            [k for k in self.faults.kinds if k != "delay"]  # the host's bytes are not held back
+        if not kinds:
+            return raw, now
+        kind = self._rng.choice(kinds)
         self.log.add(f"{kind}_{direction}")
         if kind == "corrupt":
             i = self._rng.randrange(len(raw))
@@ -119,7 +123,7 @@ class SimLink:
         """Bytes written by the host (one write may hold one or more frames)."""
         with self.lock:
             now = self.device.clock.now()
-            data, _ = self._maybe_fault(data, "in", now)  # a delay on input acts as none
+            data, _ = self._maybe_fault(data, "in", now)
             for frame in self._parser.feed(data):
                 for raw in self.device.handle(frame):
                     self._queue(raw, now)

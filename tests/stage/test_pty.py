@@ -1,0 +1,116 @@
+"""The driver and the CLI against ``ocfn stage serve-sim`` on a real pseudo-terminal."""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from stage import messages as m
+from stage.kdc101 import open_stage
+from stage.messages import MsgId
+
+TIME_SCALE = 20.0
+
+
+def _ocfn(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "inspection.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    link = tmp_path_factory.mktemp("pty") / "stage"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "inspection.cli", "stage", "serve-sim", "--link", str(link),
+         "--time-scale", str(TIME_SCALE), "--seed", "5"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()  # "LINK -> /dev/pts/N", printed once the link exists
+    assert line.startswith(str(link)), (line, proc.stderr.read() if proc.poll() else "")
+    yield link, proc
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=5)
+
+
+def test_server_prints_the_link_and_it_is_a_pty(server):
+    link, _ = server
+    assert link.is_symlink()
+    assert os.readlink(link).startswith("/dev/pts/")
+
+
+def test_driver_over_the_pty(server):
+    link, _ = server
+    with open_stage(str(link), speedup=TIME_SCALE) as stage:
+        info = stage.identify()
+        assert (info.model, info.serial[:2]) == ("KDC101", "27")
+        stage.home()
+        assert stage.status().homed
+        assert stage.move_absolute(1.0) == pytest.approx(1.0, abs=0.5e-3)
+        assert stage.move_relative(0.03) == pytest.approx(1.03, abs=0.5e-3)
+        assert stage.position() == pytest.approx(1.03, abs=0.5e-3)
+        stage.start_updates()
+        time.sleep(0.2)
+        assert stage.conn.seq.get(MsgId.MOT_GET_DCSTATUSUPDATE, 0) > 1
+    # spy:// over the same port logs the traffic and still works
+    with open_stage(f"spy://{link}", speedup=TIME_SCALE) as stage:
+        assert stage.position() == pytest.approx(1.03, abs=0.5e-3)
+
+
+def test_cli_commands_and_exit_codes(server):
+    link, _ = server
+    r = _ocfn("stage", "move", "--port", str(link), "2.5")
+    assert r.returncode == 0, r.stderr
+    assert "verified at 2.49998" in r.stdout  # the nearest count to 2.5 mm
+    assert "µm" in r.stdout and "homed" in r.stdout
+    r = _ocfn("stage", "position", "--port", str(link))
+    assert r.returncode == 0 and r.stdout.startswith("2.49998")
+    r = _ocfn("stage", "move", "--port", str(link), "26")
+    assert r.returncode == 3
+    assert "outside the travel 0–25 mm" in r.stderr
+    r = _ocfn("stage", "info", "--port", str(link) + "-missing")
+    assert r.returncode == 5 and "cannot open serial port" in r.stderr
+
+
+def test_server_never_blocks_on_a_client_that_is_not_reading(server):
+    link, _ = server
+    fd = os.open(os.readlink(link), os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        request = m.command(MsgId.HW_REQ_INFO) * 50
+        for _ in range(60):  # ~270 kB of replies, far more than the pty buffers, never read
+            try:
+                os.write(fd, request)
+            except BlockingIOError:
+                time.sleep(0.01)
+        time.sleep(0.3)
+        while select.select([fd], [], [], 0.2)[0]:  # drain what is left, then ask again
+            try:
+                os.read(fd, 65536)
+            except BlockingIOError:
+                break
+        os.write(fd, m.command(MsgId.MOT_REQ_POSCOUNTER, 1))
+        got = b""
+        deadline = time.monotonic() + 3
+        while bytes.fromhex("12 04 06 00 81 50") not in got:  # MOT_GET_POSCOUNTER
+            assert time.monotonic() < deadline, "the server stopped answering"
+            if select.select([fd], [], [], 0.1)[0]:
+                got += os.read(fd, 65536)
+    finally:
+        os.close(fd)
+
+
+def test_sigterm_stops_the_server_and_removes_the_link(tmp_path):
+    link = tmp_path / "stage2"
+    proc = subprocess.Popen([sys.executable, "-m", "inspection.cli", "stage", "serve-sim",
+                             "--link", str(link)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().startswith(str(link))
+    proc.send_signal(signal.SIGTERM)
+    proc.communicate(timeout=5)
+    assert proc.returncode == 0
+    assert not Path(link).exists() and not Path(link).is_symlink()
