@@ -28,9 +28,11 @@ unbiased, each measured in ``benchmarks/subpixel_bias.py``:
   belongs to its own left pixel even on steep slopes (symmetric ±d/2 warping moves it by d/2, and
   with mirrored interpolation phases it doubles the residual interpolation bias).
 
-Pixels without an SGBM disparity stay NaN (the left-right mask is kept); pixels whose estimate
-moves by more than ``max_change`` px, whose window has no texture, or whose match leaves the right
-view become NaN too.
+Pixels without an SGBM disparity stay NaN (the left-right mask is kept). Windows that straddle a
+depth edge (start disparities spread by more than ``max_spread``) are not refined and do not
+pull their neighbours; those pixels, and pixels whose estimate moves by more than ``max_change``
+px, whose window has no texture or whose match leaves the right view, keep their SGBM value
+(``on_reject="keep"``, the default) or become NaN (``"nan"``).
 """
 
 from __future__ import annotations
@@ -75,20 +77,30 @@ class RefineParams:
     highpass : int
         Side of the box whose local mean is subtracted from both views, px (0 disables).
     max_change : float
-        Largest accepted move away from the SGBM disparity, px.
+        Largest accepted move away from the SGBM disparity, px (0.5: where SGBM found the right
+        match its sub-pixel error is below half a pixel; a larger move is another minimum).
     min_texture : float
         Windows whose mean squared gradient is below this fraction of the image's are dropped.
     tol : float
         Stop early once no disparity moves by more than this, px.
+    max_spread : float or None
+        Pixels whose window holds start disparities with a standard deviation above this (px)
+        straddle a depth edge, where one disparity per window does not hold: they are neither
+        refined nor used to refine their neighbours (None refines everywhere).
+    on_reject : str
+        What a valid pixel that is not refined (an edge, no texture, no convergence) gets:
+        ``"keep"`` its start value (default) or ``"nan"``.
     """
 
     iterations: int = 2
     window: int = 9
     sigma: float = 1.0
     highpass: int = 15
-    max_change: float = 1.0
+    max_change: float = 0.5
     min_texture: float = 1e-3
     tol: float = 1e-4
+    max_spread: float | None = 0.5
+    on_reject: str = "keep"
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
@@ -99,6 +111,8 @@ class RefineParams:
             raise ValueError(f"highpass must be 0 or odd, got {self.highpass}")
         if self.sigma < 0 or self.max_change <= 0:
             raise ValueError("sigma must be >= 0 and max_change > 0")
+        if self.on_reject not in ("keep", "nan"):
+            raise ValueError(f"on_reject must be 'keep' or 'nan', got {self.on_reject!r}")
 
 
 def _prepare(image: np.ndarray, params: RefineParams, name: str) -> np.ndarray:
@@ -154,7 +168,8 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     Returns
     -------
     ndarray, shape (H, W), float32, px
-        Refined disparity, NaN where the input was NaN or the refinement was rejected.
+        Refined disparity; NaN where the input was NaN; the start value (or NaN, see
+        ``params.on_reject``) where the pixel was not refined.
 
     Raises
     ------
@@ -183,6 +198,9 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     d0[~valid] = 0
     d = d0.copy()
     win = (params.window, params.window)
+    active = valid
+    if params.max_spread is not None:
+        active = valid & (_local_spread(d0, valid, win) <= params.max_spread)
     for _ in range(params.iterations):
         # x - d = (x - 1 - floor(d)) + (1 - frac(d)): the integer tap n and the fraction f in
         # (0, 1], without forming x - d in float32 (which would round at ~1e-4 px).
@@ -191,7 +209,7 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         f = whole
         f += 1
         f -= d
-        inside = (n >= 1) & (n <= w - 3) & valid
+        inside = (n >= 1) & (n <= w - 3) & active
         a0, a1, a2, a3 = (cv2.remap(c, n, rows, cv2.INTER_NEAREST,
                                     borderMode=cv2.BORDER_REPLICATE) for c in coeffs)
         # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' + R'(x - d) = 2g, by Horner
@@ -234,8 +252,27 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     ref_level = float(np.mean(grad_l[valid] ** 2))
     ok &= texture >= params.min_texture * ref_level
     ok &= np.abs(d - d0) <= params.max_change
-    d[~ok] = np.nan
+    if params.on_reject == "keep":
+        d[~ok] = disparity[~ok]
+    else:
+        d[~ok] = np.nan
+    d[~valid] = np.nan
     return d
+
+
+def _local_spread(d0: np.ndarray, valid: np.ndarray, win: tuple[int, int]) -> np.ndarray:
+    """Standard deviation of the valid start disparities in each window, px."""
+    m = valid.astype(np.float32)
+    centred = d0 - np.float32(d0[valid].mean())
+    centred *= m
+    n = cv2.boxFilter(m, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    s1 = cv2.boxFilter(centred, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    s2 = cv2.boxFilter(centred * centred, -1, win, normalize=False,
+                       borderType=cv2.BORDER_CONSTANT)
+    n = np.maximum(n, 1)
+    var = s2 / n - (s1 / n) ** 2
+    np.maximum(var, 0, out=var)
+    return np.sqrt(var)
 
 
 __all__ = ["RefineParams", "bspline_coefficients", "refine_disparity"]

@@ -89,17 +89,22 @@ def test_mask_kept_and_bad_starts_rejected(rng):
     start = np.full((80, 160), 20.4, np.float32)
     start[:, :30] = np.nan
     start[40:50, 60:70] = 25.0  # 4.5 px off: cannot converge within max_change
-    refined = refine_disparity(left, right, start)
+    refined = refine_disparity(left, right, start, RefineParams(on_reject="nan"))
     assert np.isnan(refined[:, :30]).all()
-    assert np.isnan(refined[42:48, 62:68]).all()
+    assert np.isnan(refined[40:50, 60:70]).all()
     good = refined[5:35, 80:-10]
     assert np.abs(good - 20.5).max() < 0.05
+    kept = refine_disparity(left, right, start)  # on_reject="keep": the start value stays
+    assert np.isnan(kept[:, :30]).all()
+    assert np.array_equal(kept[40:50, 60:70], start[40:50, 60:70])
+    assert np.abs(kept[5:35, 80:-10] - 20.5).max() < 0.05
     assert np.isnan(refine_disparity(left, right, np.full((80, 160), np.nan))).all()
 
 
 def test_flat_image_is_rejected_not_invented():
     flat = np.full((60, 100), 1000, np.uint16)
-    out = refine_disparity(flat, flat, np.full((60, 100), 20.0, np.float32))
+    out = refine_disparity(flat, flat, np.full((60, 100), 20.0, np.float32),
+                           RefineParams(on_reject="nan"))
     assert np.isnan(out).all()
 
 
@@ -109,7 +114,7 @@ def test_bspline_interpolates_and_is_exact_on_cubics():
     a = bspline_coefficients(img)
     assert np.allclose(a[0][:, 5:-5], img[:, 5:-5], atol=1e-5)  # passes through the samples
     n, f = 17, 0.37
-    value = a[0][1, n] + a[1][1, n] * f + a[2][1, n] * f ** 2 + a[3][1, n] * f ** 3
+    value = a[0][1, n] + a[1][1, n] * f + a[2][1, n] * f**2 + a[3][1, n] * f**3
     assert value == pytest.approx(np.sin(0.3 * (n + f)), abs=2e-4)
 
 
@@ -125,3 +130,5 @@ def test_input_validation(rng):
         RefineParams(window=4)
     with pytest.raises(ValueError, match="iterations"):
         RefineParams(iterations=0)
+    with pytest.raises(ValueError, match="on_reject"):
+        RefineParams(on_reject="drop")
