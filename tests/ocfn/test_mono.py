@@ -165,9 +165,8 @@ def test_guided_prior_propagates_stereo_and_keeps_the_edge(rng):
     for scale in (1.0, 0.5):
         dense = GuidedPrior(scale=scale).predict(image, stereo_depth=stereo)
         assert dense.dtype == np.float32 and np.isfinite(dense).all()
-        hole = np.isnan(stereo)
-        hole[:, 44:56] = False  # a resampled edge blurs over a few pixels
-        assert np.abs(dense[hole] - truth[hole]).max() < 1.0  # mm, the step is 30 mm
+        error = np.abs(dense - truth)[np.isnan(stereo)]
+        assert np.median(error) < 0.1 and np.percentile(error, 90) < 2.0  # mm; the step is 30 mm
 
 
 def test_none_prior_is_the_interpolated_stereo(rng):

@@ -1,0 +1,343 @@
+"""The OCFN depth pipeline: raw frame + calibration in, fused depth and its by-products out.
+
+Stages (each timed with ``time.perf_counter``, reported in ``DepthResult.timings_s``):
+
+``rectify``
+    split the raw frame into its views (:func:`ocfn.calibration.split_views`) and rectify them
+    with maps computed once per calibration (:func:`ocfn.rectify.get_rectifier`);
+``stereo``
+    SGBM disparity with a left-right check over a search range derived from the calibration and
+    the working depth range (:mod:`ocfn.stereo`);
+``refine``
+    unbiased sub-pixel refinement (:mod:`ocfn.refine`, when ``options.refine``);
+``clean``
+    connected components of the valid disparity smaller than ``min_region_px`` dropped;
+``depth``
+    ``Z = f·B / (d + doffs)`` (eq. 2), the cleaned stereo depth ``D_abs``;
+``mono``
+    the monocular relative depth ``D_rel`` (:mod:`ocfn.mono`);
+``fit``, ``confidence``, ``smoothing``, ``interpolation``, ``blend``
+    the fusion, eq. 3–8 (:mod:`ocfn.fusion`).
+
+Nothing here knows where the frame came from: any frame and calibration that follow the
+contracts (``docs/architecture.md`` §3, ``docs/contracts.md`` §1) work.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ocfn.calibration import Calibration, split_views
+from ocfn.clean import remove_small_regions
+from ocfn.depth import depth_from_disparity
+from ocfn.errors import FrameError, NoStereoMatchesError, OcfnError
+from ocfn.fusion import DEFAULT_FUSION, FUSION_MODES, fuse
+from ocfn.io import to_grey
+from ocfn.mono import load_mono
+from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
+from ocfn.refine import RefineParams, refine_disparity
+from ocfn.stereo import StereoParams, compute_disparity, disparity_range
+
+__all__ = ["PipelineOptions", "DepthResult", "run_pipeline", "run_pipeline_rectified"]
+
+SUMMARY_FORMAT = "ocfn-depth-summary/1"
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """Options of :func:`run_pipeline`; every field has a default.
+
+    Attributes
+    ----------
+    mono : str
+        ``"guided"`` (default), ``"none"``, ``"onnx:PATH"`` or ``"onnx"`` (path from
+        ``OCFN_MONO_MODEL``).
+    fusion : str
+        A fusion mode of :data:`ocfn.fusion.FUSION_MODES` (``"paper"`` is eq. 3–8 exactly).
+    depth_range_mm : (float, float) or None
+        Working depth range for the disparity search; else the calibration's
+        ``metadata["depth_range_mm"]``, else ``ocfn.stereo.DEFAULT_DEPTH_RANGE_MM``.
+    min_region_px : int
+        Cleaning: stereo components smaller than this are dropped (the paper's 200 px).
+    refine : bool
+        Run the unbiased sub-pixel refinement.
+    stereo, refinement : StereoParams, RefineParams
+        Settings of the matcher and of the refinement.
+    """
+
+    mono: str = "guided"
+    fusion: str = DEFAULT_FUSION
+    depth_range_mm: tuple[float, float] | None = None
+    min_region_px: int = 200
+    refine: bool = True
+    stereo: StereoParams = field(default_factory=StereoParams)
+    refinement: RefineParams = field(default_factory=RefineParams)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mono, str) or not self.mono:
+            raise ValueError(f"mono must be 'guided', 'none' or 'onnx:PATH', got {self.mono!r}")
+        if self.fusion not in FUSION_MODES:
+            raise ValueError(
+                f"fusion must be one of {', '.join(FUSION_MODES)}, got {self.fusion!r}"
+            )
+        if self.depth_range_mm is not None:
+            try:
+                near, far = (float(v) for v in self.depth_range_mm)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"depth_range_mm must be (min, max) in mm, got {self.depth_range_mm!r}"
+                ) from None
+            if not (np.isfinite(near) and np.isfinite(far) and 0 < near < far):
+                raise ValueError(f"depth_range_mm needs 0 < min < max mm, got ({near}, {far})")
+            object.__setattr__(self, "depth_range_mm", (near, far))
+        if not isinstance(self.min_region_px, int) or self.min_region_px < 0:
+            raise ValueError(f"min_region_px must be an integer >= 0, got {self.min_region_px!r}")
+
+
+@dataclass
+class DepthResult:
+    """Everything :func:`run_pipeline` produces (``docs/contracts.md`` §1).
+
+    ``depth`` (H, W) float32 mm: fused; ``stereo_depth`` float32 mm, NaN where none (D_abs);
+    ``confidence`` float32 in [0, 1] (w, eq. 7); ``disparity`` float32 px, NaN where unknown;
+    ``rectified_left`` the rectified left image; ``fit`` ``{a, b, n, ...}``; ``timings_s`` stage
+    -> seconds and ``total``; ``valid_fraction`` of pixels with stereo depth; ``R1`` (3, 3) and
+    ``P1`` (3, 4) of the rectified left camera; ``warnings``.
+    """
+
+    depth: np.ndarray
+    stereo_depth: np.ndarray
+    confidence: np.ndarray
+    disparity: np.ndarray
+    rectified_left: np.ndarray
+    fit: dict
+    timings_s: dict[str, float]
+    valid_fraction: float
+    R1: np.ndarray
+    P1: np.ndarray
+    warnings: list[str] = field(default_factory=list)
+    options: PipelineOptions = field(default_factory=PipelineOptions)
+    geometry: StereoGeometry | None = None
+    search: tuple[int, int] | None = None
+    depth_is_metric: bool = True
+
+    def summary(self) -> dict:
+        """What ``summary.json`` holds: timings, the scale fit, coverage, ``R1`` and ``P1``."""
+        height, width = self.depth.shape
+        finite = self.depth[np.isfinite(self.depth)]
+        stats = (
+            {
+                "min": float(finite.min()),
+                "median": float(np.median(finite)),
+                "max": float(finite.max()),
+            }
+            if finite.size
+            else None
+        )
+        geometry = self.geometry
+        return {
+            "format": SUMMARY_FORMAT,
+            "size_px": [width, height],
+            "mono": self.options.mono,
+            "fusion": self.options.fusion,
+            "refine": self.options.refine,
+            "min_region_px": self.options.min_region_px,
+            "depth_range_mm": list(self.options.depth_range_mm)
+            if self.options.depth_range_mm
+            else None,
+            "disparity_search_px": list(self.search) if self.search else None,
+            "fit": dict(self.fit),
+            "valid_fraction": self.valid_fraction,
+            "depth_is_metric": self.depth_is_metric,
+            "depth_mm": stats,
+            "timings_s": dict(self.timings_s),
+            "R1": np.asarray(self.R1, dtype=float).tolist(),
+            "P1": np.asarray(self.P1, dtype=float).tolist(),
+            "fx_px": geometry.fx_px if geometry else None,
+            "baseline_mm": geometry.baseline_mm if geometry else None,
+            "doffs_px": geometry.doffs_px if geometry else None,
+            "warnings": list(self.warnings),
+        }
+
+
+def _grey(image: np.ndarray, name: str) -> np.ndarray:
+    """One channel, 8/16-bit kept; float accepted when finite (converted to float32)."""
+    image = np.asarray(image)
+    if image.dtype.kind == "f":
+        if not np.isfinite(image).all():
+            raise FrameError(f"{name} holds NaN or inf values")
+        image = image.astype(np.float32, copy=False)
+        if image.ndim == 3:
+            image = image[..., :3].mean(axis=2).astype(np.float32)
+        return image
+    if image.dtype not in (np.uint8, np.uint16):
+        raise FrameError(f"{name} must be 8/16-bit or float, got dtype {image.dtype}")
+    return to_grey(image, name=name)
+
+
+def run_pipeline(
+    frame: np.ndarray, calibration: Calibration, options: PipelineOptions | None = None
+) -> DepthResult:
+    """Depth from one raw sensor frame that holds both views (ARCHITECTURE §3–4).
+
+    Parameters
+    ----------
+    frame : ndarray, shape (H, W) or (H, W, 3)
+        The raw frame; ``(W, H)`` must equal ``calibration.raw_size``. uint8, uint16 (12-bit
+        data) or finite float; colour is converted to grey.
+    calibration : Calibration
+    options : PipelineOptions, optional
+
+    Returns
+    -------
+    DepthResult
+
+    Raises
+    ------
+    FrameError
+        Size mismatch, unsupported dtype, NaN/inf values.
+    NoStereoMatchesError
+        No stereo match and a prior that needs stereo (``guided``, ``none``).
+    ModelError
+        A missing or malformed model, or one that returns the wrong shape.
+    """
+    options = options or PipelineOptions()
+    if not isinstance(calibration, Calibration):
+        raise TypeError(f"calibration must be a Calibration, got {type(calibration).__name__}")
+    start = time.perf_counter()
+    grey = _grey(frame, "raw frame")
+    left_raw, right_raw = split_views(grey, calibration)
+    rectifier = get_rectifier(calibration)
+    left, right = rectifier.rectify(left_raw, right_raw)
+    rectify_s = time.perf_counter() - start
+    return _run(
+        left,
+        right,
+        rectifier.geometry,
+        np.asarray(rectifier.R1),
+        calibration,
+        options,
+        start,
+        {"rectify": rectify_s},
+    )
+
+
+def run_pipeline_rectified(
+    left: np.ndarray,
+    right: np.ndarray,
+    calibration: Calibration,
+    options: PipelineOptions | None = None,
+) -> DepthResult:
+    """Depth from an already rectified pair (``ocfn depth --left/--right``).
+
+    No rectification is applied; the disparity is ``x_left - x_right`` (Middlebury) and depth is
+    ``fx·B / (d + c_x,right - c_x,left)``. The views must match ``calibration``'s view size.
+    """
+    options = options or PipelineOptions()
+    if not isinstance(calibration, Calibration):
+        raise TypeError(f"calibration must be a Calibration, got {type(calibration).__name__}")
+    start = time.perf_counter()
+    left = _grey(left, "left view")
+    right = _grey(right, "right view")
+    geometry = rectified_geometry(calibration)
+    for name, view in (("left", left), ("right", right)):
+        if (view.shape[1], view.shape[0]) != tuple(geometry.size):
+            raise FrameError(
+                f"{name} view is {view.shape[1]}x{view.shape[0]} px but the calibration's view "
+                f"size is {geometry.size[0]}x{geometry.size[1]} px"
+            )
+    return _run(left, right, geometry, np.eye(3), calibration, options, start, {"rectify": 0.0})
+
+
+def _run(
+    left: np.ndarray,
+    right: np.ndarray,
+    geometry: StereoGeometry,
+    R1: np.ndarray,
+    calibration: Calibration,
+    options: PipelineOptions,
+    start: float,
+    timings: dict[str, float],
+) -> DepthResult:
+    prior = load_mono(options.mono)  # a bad model fails before the stereo work
+    warnings: list[str] = []
+    try:
+        search = disparity_range(geometry, options.depth_range_mm, calibration.metadata)
+    except ValueError as exc:
+        raise OcfnError(f"disparity search range: {exc}") from exc
+
+    def lap(name: str, t0: float) -> float:
+        now = time.perf_counter()
+        timings[name] = now - t0
+        return now
+
+    t = time.perf_counter()
+    disparity = compute_disparity(left, right, search, options.stereo)
+    t = lap("stereo", t)
+    if options.refine:
+        disparity = refine_disparity(left, right, disparity, options.refinement)
+    t = lap("refine", t)
+    disparity = remove_small_regions(disparity, min_region_px=options.min_region_px)
+    t = lap("clean", t)
+    stereo_depth = depth_from_disparity(disparity, geometry)
+    t = lap("depth", t)
+    valid = np.isfinite(stereo_depth)
+    disparity[~valid] = np.nan  # d + doffs <= 0 has no depth either
+    valid_fraction = float(valid.mean())
+    common = dict(
+        disparity=disparity,
+        rectified_left=left,
+        valid_fraction=valid_fraction,
+        R1=R1,
+        P1=np.asarray(geometry.P1),
+        options=options,
+        geometry=geometry,
+        search=(search.min_disparity, search.num_disparities),
+    )
+    if not valid.any():
+        if prior.needs_stereo:
+            raise NoStereoMatchesError(
+                f"stereo matching found no valid disparity on the {left.shape[1]}x"
+                f"{left.shape[0]} px views (search {search.min_disparity}.."
+                f"{search.min_disparity + search.num_disparities} px): no texture, a wrong "
+                f"depth range, or views that do not overlap; mono '{options.mono}' needs stereo"
+            )
+        relative = prior.predict(left)
+        lap("mono", t)
+        warnings.append(
+            "no stereo match: depth is the monocular prior's relative "
+            f"{prior.kind.replace('_', ' ')} (unitless), not mm"
+        )
+        timings["total"] = time.perf_counter() - start
+        return DepthResult(
+            depth=relative.astype(np.float32, copy=False),
+            stereo_depth=stereo_depth,
+            confidence=np.ones_like(stereo_depth),
+            fit={"a": 1.0, "b": 0.0, "n": 0, "space": "none", "robust": False},
+            timings_s=timings,
+            warnings=warnings,
+            depth_is_metric=False,
+            **common,
+        )
+    relative = prior.predict(left, stereo_depth=stereo_depth)
+    if relative.shape != stereo_depth.shape:
+        raise OcfnError(
+            f"mono '{options.mono}' returned {relative.shape}, expected {stereo_depth.shape}"
+        )
+    t = lap("mono", t)
+    fused = fuse(relative, stereo_depth, mode=options.fusion, kind=prior.kind)
+    timings.update(fused.timings_s)
+    warnings.extend(fused.warnings)
+    timings["total"] = time.perf_counter() - start
+    return DepthResult(
+        depth=fused.depth,
+        stereo_depth=stereo_depth,
+        confidence=fused.weight,
+        fit=fused.fit.to_dict(),
+        timings_s=timings,
+        warnings=warnings,
+        **common,
+    )

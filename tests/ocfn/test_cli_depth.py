@@ -1,0 +1,144 @@
+"""Tests of ``ocfn depth`` through the real dispatcher: outputs, modes and refusals."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from test_pipeline import _mean_model, calibration, raw_frame  # tests/ocfn is on sys.path
+
+from inspection.cli import main
+from ocfn.calibration import save_calibration
+from ocfn.io import read_float_tiff, read_pfm
+
+OUTPUTS = {"depth.tiff", "stereo_depth.tiff", "confidence.tiff", "disparity.pfm", "summary.json"}
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, request):
+    scene = request.getfixturevalue("scene")
+    left, right, truth = scene
+    folder = tmp_path_factory.mktemp("inputs")
+    cal = calibration()
+    save_calibration(cal, folder / "calibration.json")
+    cv2.imwrite(str(folder / "frame.png"), raw_frame(left, right, cal))
+    cv2.imwrite(str(folder / "left.png"), left)
+    cv2.imwrite(str(folder / "right.png"), right)
+    return folder, truth
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from test_pipeline import scene as make_scene
+
+    return make_scene.__wrapped__()
+
+
+def _run(*argv):
+    return main(["depth", *map(str, argv)])
+
+
+def test_frame_mode_writes_every_output(files, tmp_path, capsys):
+    folder, truth = files
+    out = tmp_path / "out"
+    rc = _run(folder / "frame.png", "--calib", folder / "calibration.json", "--out", out)
+    assert rc == 0
+    assert {p.name for p in out.iterdir()} == OUTPUTS
+    depth = read_float_tiff(out / "depth.tiff")
+    assert depth.dtype == np.float32 and depth.shape == truth.shape
+    assert np.median(np.abs(depth - truth)[:, 60:]) < 0.5
+    stereo = read_float_tiff(out / "stereo_depth.tiff")
+    assert np.isnan(stereo).any() and np.isfinite(stereo).any()
+    confidence = read_float_tiff(out / "confidence.tiff")
+    assert 0 <= confidence.min() and confidence.max() <= 1
+    disparity = read_pfm(out / "disparity.pfm")
+    assert np.isinf(disparity[np.isnan(stereo)]).all()
+    summary = json.loads((out / "summary.json").read_text())
+    assert {"a", "b", "n"} <= set(summary["fit"]) and summary["fit"]["n"] > 0
+    assert summary["timings_s"]["total"] > 0 and "stereo" in summary["timings_s"]
+    assert 0 < summary["valid_fraction"] < 1
+    assert np.array(summary["R1"]).shape == (3, 3) and np.array(summary["P1"]).shape == (3, 4)
+    printed = capsys.readouterr().out
+    assert "stereo" in printed and "total" in printed and "a = " in printed
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left
+
+
+def test_rectified_mode_depth_range_and_options(files, tmp_path):
+    folder, truth = files
+    out = tmp_path / "rect"
+    rc = _run(
+        "--left", folder / "left.png", "--right", folder / "right.png",
+        "--calib", folder / "calibration.json", "--out", out,
+        "--depth-range", "220,320", "--mono", "none", "--fusion", "paper", "--no-refine",
+    )  # fmt: skip
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["depth_range_mm"] == [220.0, 320.0] and summary["mono"] == "none"
+    assert summary["refine"] is False and summary["R1"] == np.eye(3).tolist()
+    depth = read_float_tiff(out / "depth.tiff")
+    assert np.median(np.abs(depth - truth)[:, 60:]) < 0.5
+
+
+def test_existing_output_is_refused_without_overwrite(files, tmp_path, capsys):
+    folder, _ = files
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    args = (folder / "frame.png", "--calib", folder / "calibration.json", "--out", out)
+    assert _run(*args, "--no-refine") == 2
+    assert "exists; pass --overwrite" in capsys.readouterr().err
+    assert (out / "keep.txt").read_text() == "mine"
+    assert _run(*args, "--no-refine", "--overwrite") == 0
+    assert {p.name for p in out.iterdir()} == OUTPUTS
+    assert [p.name for p in tmp_path.iterdir()] == ["taken"]
+
+
+def test_failures_leave_nothing_behind(files, tmp_path, capsys):
+    folder, _ = files
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((20, 30), np.uint16))
+    out = tmp_path / "out"
+    assert _run(small, "--calib", folder / "calibration.json", "--out", out) == 2
+    assert "raw_size" in capsys.readouterr().err
+    missing = tmp_path / "nowhere.onnx"
+    frame = folder / "frame.png"
+    calib = folder / "calibration.json"
+    assert _run(frame, "--calib", calib, "--out", out, "--mono", f"onnx:{missing}") == 2
+    assert f"not found: {missing}" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.png"]
+
+
+def test_stereo_free_result_with_a_model_and_an_error_without(files, tmp_path, capsys):
+    folder, _ = files
+    flat = tmp_path / "flat.png"
+    cal = calibration()
+    cv2.imwrite(str(flat), np.full((cal.raw_size[1], cal.raw_size[0]), 900, np.uint16))
+    calib = folder / "calibration.json"
+    assert _run(flat, "--calib", calib, "--out", tmp_path / "a", "--no-refine") == 2
+    assert "no valid disparity" in capsys.readouterr().err
+    model = _mean_model(tmp_path / "mean.onnx")
+    out = tmp_path / "b"
+    assert _run(flat, "--calib", calib, "--out", out, "--mono", f"onnx:{model}") == 0
+    assert "warning: no stereo match" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fit"]["n"] == 0 and summary["depth_is_metric"] is False
+
+
+def test_usage_errors(files, tmp_path, capsys):
+    folder, _ = files
+    calib = folder / "calibration.json"
+    frame = folder / "frame.png"
+    with pytest.raises(SystemExit) as exit_info:
+        _run(frame, "--calib", calib, "--out", tmp_path / "x", "--depth-range", "300")
+    assert exit_info.value.code == 2
+    assert "MIN,MAX" in capsys.readouterr().err
+    assert (
+        _run(frame, "--left", frame, "--right", frame, "--calib", calib, "--out", tmp_path / "y")
+        == 2
+    )
+    assert "either FRAME" in capsys.readouterr().err
+    assert _run("--left", frame, "--calib", calib, "--out", tmp_path / "z") == 2
+    assert "go together" in capsys.readouterr().err
+    assert _run(frame, "--calib", tmp_path / "none.json", "--out", tmp_path / "w") == 2

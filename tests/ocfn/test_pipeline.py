@@ -1,0 +1,200 @@
+"""End-to-end tests of ``ocfn.pipeline`` on a small rendered stereo scene with known depth."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper
+
+from ocfn.calibration import Calibration
+from ocfn.errors import FrameError, ModelError, NoStereoMatchesError
+from ocfn.pipeline import DepthResult, PipelineOptions, run_pipeline, run_pipeline_rectified
+
+F_PX, B_MM = 2400.0, 4.0
+WIDTH, HEIGHT = 192, 144
+
+
+def render_view(planes, texture, *, shift_mm: float, size=(WIDTH, HEIGHT), f_px=F_PX):
+    """Ray-cast fronto-parallel textured rectangles; the nearest one wins per pixel.
+
+    ``planes``: ``(z_mm, (x0, y0, x1, y1) mm)``, the first entry the background (unbounded).
+    ``shift_mm``: camera centre on the x axis (0 left, B right). Returns image and depth.
+    """
+    width, height = size
+    uu, vv = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    xn, yn = (uu - width / 2) / f_px, (vv - height / 2) / f_px
+    depth = np.full((height, width), np.inf)
+    tex_x = np.zeros_like(depth)
+    tex_y = np.zeros_like(depth)
+    for index, (z, bounds) in enumerate(planes):
+        x = xn * z + shift_mm
+        y = yn * z
+        hit = z < depth
+        if bounds is not None:
+            x0, y0, x1, y1 = bounds
+            hit &= (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+        depth[hit] = z
+        tex_x[hit] = x[hit] * 16.0 + 700.0 + 97.0 * index  # 16 texels per mm
+        tex_y[hit] = y[hit] * 16.0 + 700.0 + 53.0 * index
+    image = cv2.remap(texture, tex_x.astype(np.float32), tex_y.astype(np.float32), cv2.INTER_CUBIC)
+    return image, depth.astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(7)
+    texture = cv2.GaussianBlur(rng.random((1400, 1400)).astype(np.float32), (0, 0), 2.5)
+    texture = (texture - texture.min()) / (texture.max() - texture.min())
+    planes = [(300.0, None), (240.0, (-4.5, -3.0, 3.5, 3.5))]
+    left, depth = render_view(planes, texture, shift_mm=0.0)
+    right, _ = render_view(planes, texture, shift_mm=B_MM)
+    to12 = lambda img: np.round(img * 3000 + 400).astype(np.uint16)  # noqa: E731
+    return to12(left), to12(right), depth
+
+
+def calibration(*, gap: int = 40) -> Calibration:
+    """Two identical pinhole views side by side in one raw frame, baseline B along x."""
+    K = [[F_PX, 0.0, WIDTH / 2], [0.0, F_PX, HEIGHT / 2], [0.0, 0.0, 1.0]]
+    view = lambda x: {"roi": [x, 10, WIDTH, HEIGHT], "K": K, "dist": [0, 0, 0, 0, 0]}  # noqa: E731
+    return Calibration.from_dict(
+        {
+            "format": "ocfn-calibration/1",
+            "raw_size": [2 * WIDTH + gap + 20, HEIGHT + 20],
+            "pixel_pitch_mm": 0.0024,
+            "left": view(10),
+            "right": view(10 + WIDTH + gap),
+            "R": np.eye(3).tolist(),
+            "T": [-B_MM, 0.0, 0.0],
+            "metadata": {"depth_range_mm": [200.0, 400.0]},
+        }
+    )
+
+
+def raw_frame(left, right, cal):
+    width, height = cal.raw_size
+    frame = np.zeros((height, width), dtype=left.dtype)
+    for view, image in ((cal.left, left), (cal.right, right)):
+        x, y, w, h = view.roi
+        frame[y : y + h, x : x + w] = image
+    return frame
+
+
+FAST = PipelineOptions(refine=False)
+
+
+def _mean_model(path):
+    """A small ONNX model with Depth Anything's signature: depth = channel mean of image."""
+    x = helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, "H", "W"])
+    y = helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, "H", "W"])
+    axes = helper.make_tensor("axes", TensorProto.INT64, [1], [1])
+    node = helper.make_node("ReduceMean", ["image", "axes"], ["depth"], keepdims=0)
+    graph = helper.make_graph([node], "mean", [x], [y], initializer=[axes])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    model.ir_version = 8
+    onnx.save(model, path)
+    return path
+
+
+def _interior_error(result, truth):
+    inner = np.zeros(truth.shape, bool)
+    inner[10:-10, 60:-10] = True  # right of the band that the disparity search cannot reach
+    edges = cv2.dilate((cv2.Laplacian(truth, cv2.CV_32F) != 0).astype(np.uint8), np.ones((9, 9)))
+    inner &= edges == 0
+    return np.abs(result.depth[inner] - truth[inner])
+
+
+def test_rectified_pair_gives_metric_depth(scene):
+    left, right, truth = scene
+    result = run_pipeline_rectified(left, right, calibration(), FAST)
+    assert isinstance(result, DepthResult)
+    for name in ("depth", "stereo_depth", "confidence", "disparity"):
+        array = getattr(result, name)
+        assert array.shape == truth.shape and array.dtype == np.float32, name
+    assert np.isfinite(result.depth).all()
+    assert 0.0 <= result.confidence.min() and result.confidence.max() <= 1.0
+    assert np.median(_interior_error(result, truth)) < 0.5  # mm at 240–300 mm
+    assert result.valid_fraction > 0.6
+    assert result.fit["n"] == int(np.isfinite(result.stereo_depth).sum())
+    np.testing.assert_array_equal(result.R1, np.eye(3))
+    assert result.P1.shape == (3, 4) and result.P1[0, 0] == F_PX
+
+
+def test_raw_frame_gives_the_same_depth_and_a_summary(scene):
+    left, right, truth = scene
+    cal = calibration()
+    result = run_pipeline(raw_frame(left, right, cal), cal, FAST)
+    assert np.median(_interior_error(result, truth)) < 0.5
+    summary = result.summary()
+    assert summary["fit"]["n"] == result.fit["n"] and summary["mono"] == "guided"
+    assert set(summary["timings_s"]) >= {
+        "rectify", "stereo", "refine", "clean", "depth", "mono", "fit", "confidence",
+        "smoothing", "interpolation", "blend", "total",
+    }  # fmt: skip
+    assert (
+        summary["timings_s"]["total"]
+        >= sum(v for k, v in summary["timings_s"].items() if k != "total") * 0.99
+    )
+    assert np.array(summary["P1"]).shape == (3, 4) and np.array(summary["R1"]).shape == (3, 3)
+    assert 0 < summary["valid_fraction"] <= 1
+
+
+def test_eight_bit_colour_and_refined_input(scene):
+    left, right, truth = scene
+    cal = calibration()
+    frame8 = (raw_frame(left, right, cal) // 16).astype(np.uint8)
+    colour = cv2.cvtColor(frame8, cv2.COLOR_GRAY2BGR)
+    result = run_pipeline(colour, cal, PipelineOptions(mono="none", fusion="paper"))
+    assert np.median(_interior_error(result, truth)) < 0.5
+    assert result.fit["a"] == pytest.approx(1.0) and result.fit["b"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_frame_size_mismatch_and_non_finite_input(scene):
+    left, right, _ = scene
+    cal = calibration()
+    with pytest.raises(FrameError, match="raw_size"):
+        run_pipeline(np.zeros((10, 10), np.uint16), cal, FAST)
+    bad = raw_frame(left, right, cal).astype(np.float32)
+    bad[50, 50] = np.nan
+    with pytest.raises(FrameError, match="NaN or inf"):
+        run_pipeline(bad, cal, FAST)
+    with pytest.raises(FrameError, match="calibration's view size"):
+        run_pipeline_rectified(left[:, :-1], right[:, :-1], cal, FAST)
+    with pytest.raises(FrameError, match="dtype"):
+        run_pipeline(raw_frame(left, right, cal).astype(np.int32), cal, FAST)
+
+
+def test_no_stereo_matches_is_a_clear_error_or_a_stereo_free_result(tmp_path):
+    flat = np.full((HEIGHT, WIDTH), 1000, dtype=np.uint16)
+    with pytest.raises(NoStereoMatchesError, match="no valid disparity.*needs stereo"):
+        run_pipeline_rectified(flat, flat, calibration(), FAST)
+    model = _mean_model(tmp_path / "mean.onnx")
+    result = run_pipeline_rectified(
+        flat, flat, calibration(), PipelineOptions(mono=f"onnx:{model}", refine=False)
+    )
+    assert result.fit["n"] == 0 and not result.depth_is_metric
+    assert any("no stereo match" in w for w in result.warnings)
+    assert np.isfinite(result.depth).all() and (result.confidence == 1).all()
+
+
+def test_bad_model_fails_before_any_stereo_work(scene, tmp_path):
+    left, right, _ = scene
+    with pytest.raises(ModelError, match="not found"):
+        run_pipeline_rectified(
+            left, right, calibration(), PipelineOptions(mono=f"onnx:{tmp_path / 'x.onnx'}")
+        )
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="fusion"):
+        PipelineOptions(fusion="average")
+    with pytest.raises(ValueError, match="0 < min < max"):
+        PipelineOptions(depth_range_mm=(300.0, 200.0))
+    with pytest.raises(ValueError, match=r"\(min, max\)"):
+        PipelineOptions(depth_range_mm="near")
+    with pytest.raises(ValueError, match="min_region_px"):
+        PipelineOptions(min_region_px=-1)
+    with pytest.raises(ValueError, match="mono"):
+        PipelineOptions(mono="")
+    assert PipelineOptions(depth_range_mm=[200, 300]).depth_range_mm == (200.0, 300.0)
