@@ -33,10 +33,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
         ("inspection.errors", "InspectionError"),
         ("reports.errors", "ReportError"),
     ):
-        try:
-            classes.append(getattr(importlib.import_module(module), name))
-        except (ModuleNotFoundError, AttributeError):
-            continue
+        classes.append(getattr(importlib.import_module(module), name))
     return tuple(classes)
 
 
@@ -50,12 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module_name in COMMANDS.values():
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:  # DEV-ONLY: tolerated while packages are being built
-            if exc.name != module_name:
-                raise
-            continue
+        module = importlib.import_module(module_name)
         module.register(sub)
     return parser
 
