@@ -7,8 +7,8 @@ message of another id can never be confused, and a periodic status that arrives 
 is as fresh as its reply. Controller fault reports (HW_RESPONSE, HW_RICHRESPONSE) are queued and
 raised, as :class:`~stage.errors.DeviceError`, from the wait in progress or from the next one.
 While periodic updates run, the reader acknowledges them (MOT_ACK_DCSTATUSUPDATE, the "server
-alive" message) at least twice a second. A lost link wakes every waiter with
-:class:`~stage.errors.ConnectionLostError`.
+alive" message) at least twice a second and every 10 messages (the controller gives up after
+50). A lost link wakes every waiter with :class:`~stage.errors.ConnectionLostError`.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ from stage.transport import Transport
 
 READ_SLICE_S = 0.05  #: the reader's longest blocking read (it notices a close this fast)
 WAIT_SLICE_S = 0.05  #: waits wake at least this often (so Ctrl-C is seen promptly)
-KEEPALIVE_S = 0.5
+KEEPALIVE_S = 0.5  #: acknowledge periodic status at least this often ...
+KEEPALIVE_EVERY = 10  #: ... and at least every this many status messages (the limit is 50)
 
 
 class AptConnection:
@@ -45,6 +46,7 @@ class AptConnection:
         self._thread: threading.Thread | None = None
         self.updates = False
         self._last_ack = 0.0
+        self._since_ack = 0
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> None:
@@ -97,10 +99,12 @@ class AptConnection:
                     self._faults.append(DeviceError(
                         f"{self.name} reported a fault (HW_RESPONSE, param1={frame.param1})"))
                 elif frame.msg_id == MsgId.MOT_GET_DCSTATUSUPDATE and self.updates:
-                    ack = time.monotonic() - self._last_ack >= KEEPALIVE_S
+                    self._since_ack += 1
+                    ack = ack or self._since_ack >= KEEPALIVE_EVERY or \
+                        time.monotonic() - self._last_ack >= KEEPALIVE_S
             self._cv.notify_all()
         if ack:
-            self._last_ack = time.monotonic()
+            self._last_ack, self._since_ack = time.monotonic(), 0
             try:
                 self.send(m.command(MsgId.MOT_ACK_DCSTATUSUPDATE))
             except ConnectionLostError:

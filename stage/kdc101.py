@@ -93,6 +93,7 @@ class KDC101:
         self._lock = threading.RLock()
         self._opened = False
         self._closed = False
+        self._stops = 0  # stop() calls, so that a move knows it was stopped on purpose
 
     # ------------------------------------------------------------------ lifecycle
     def open(self) -> KDC101:
@@ -254,8 +255,13 @@ class KDC101:
     def stop(self, immediate: bool = True) -> None:
         """Stop the motor, at once or with a profiled deceleration, and wait until it is idle.
 
-        Not serialised with the other commands, so another thread can stop a move in progress.
+        Not serialised with the other commands, so another thread can stop a move in progress;
+        that move then raises :class:`MotionError`.
         """
+        self._stops += 1
+        self._stop_motor(immediate)
+
+    def _stop_motor(self, immediate: bool) -> None:
         after = self.conn.snapshot(MsgId.MOT_MOVE_STOPPED)
         self.conn.send(m.command(MsgId.MOT_MOVE_STOP, m.CHANNEL, 1 if immediate else 2))
         budget = self.margin_s + self.reply_timeout_s + \
@@ -339,6 +345,7 @@ class KDC101:
         sent again. A limit switch or motion error met on the path is a :class:`MotionError`.
         """
         what = f"the end of the move to {target_mm:.6f} mm"
+        stops = self._stops
         start = self._position_counts()
         slack = self.tolerance_counts + 2
         budget = self._budget_s(target - start)
@@ -364,6 +371,9 @@ class KDC101:
                 pass
             st = self._status()
             here = st.position
+            if self._stops != stops:
+                raise MotionError(f"the move to {target_mm:.6f} mm was stopped by a stop "
+                                  f"command at {self._mm(here):.6f} mm")
             garbled = not on_path(here)
             if st.bits & m.MOVING_MASK and not garbled:
                 if abs(target - here) < best - slack:  # progress: allow for what is left
@@ -388,7 +398,7 @@ class KDC101:
                     f"the move to {target_mm:.6f} mm did not arrive: the counter reads "
                     f"{self._mm(here):.6f} mm after {sends} commands")
             if st.bits & m.MOVING_MASK:
-                self.stop(immediate=True)  # heading somewhere else: a garbled command
+                self._stop_motor(immediate=True)  # heading somewhere else: a garbled command
             start = self._position_counts()
             best = abs(target - start)
             deadline = time.monotonic() + self._budget_s(target - start)
