@@ -7,12 +7,14 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 from stage import messages as m
+from stage.errors import ConnectionLostError
 from stage.kdc101 import open_stage
 from stage.messages import MsgId
 
@@ -114,3 +116,24 @@ def test_sigterm_stops_the_server_and_removes_the_link(tmp_path):
     proc.communicate(timeout=5)
     assert proc.returncode == 0
     assert not Path(link).exists() and not Path(link).is_symlink()
+
+
+def test_a_server_that_dies_is_a_lost_connection_not_a_hang(tmp_path):
+    link = tmp_path / "stage3"
+    proc = subprocess.Popen([sys.executable, "-m", "inspection.cli", "stage", "serve-sim",
+                             "--link", str(link), "--time-scale", "5"], stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().startswith(str(link))
+    stage = open_stage(str(link), speedup=5.0)
+    try:
+        stage.home()
+        killer = threading.Timer(0.2, proc.kill)
+        killer.start()
+        t0 = time.monotonic()
+        with pytest.raises(ConnectionLostError):
+            stage.move_absolute(20.0)
+        assert time.monotonic() - t0 < 2.0
+        killer.join()
+    finally:
+        stage.close()
+        proc.communicate(timeout=5)
