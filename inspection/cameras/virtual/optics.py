@@ -95,40 +95,47 @@ def apply_defocus(image: np.ndarray, blur_px: np.ndarray, *, f_number: float,
                   wavelength_um: float, pixel_um: float) -> np.ndarray:
     """Blur ``image`` with the depth-dependent focused PSF (per-pixel blur diameter).
 
-    The image is filtered with the core kernel at each precomputed blur level that the frame
-    needs (only over the rows and columns whose pixels use that level, plus the kernel's
-    reach), and every pixel takes the linear interpolation between the two levels that bracket
-    its own blur diameter. Returns float32, same shape.
+    Every pixel spreads its light with its own PSF (a *scatter* model, so no light is created
+    or lost at depth edges): the pixel's blur diameter is split linearly between the two
+    precomputed levels that bracket it, each level's share of the image forms a layer, and
+    each layer is convolved with that level's kernel (only over the bands of rows and columns
+    where it has light). Light spread past the view's border is lost, as it leaves the view.
+    Returns float32, same shape.
     """
     img = np.asarray(image, dtype=np.float32)
     h, w = img.shape
     levels = np.asarray(BLUR_LEVELS_PX, dtype=np.float32)
-    c = np.clip(blur_px, 0.0, levels[-1])
-    idx = np.clip(np.searchsorted(levels, c, side="right") - 1, 0, len(levels) - 2)
-    frac = ((c - levels[idx]) / (levels[idx + 1] - levels[idx])).astype(np.float32)
     out = np.zeros_like(img)
-    present = np.flatnonzero(np.bincount(idx.ravel(), minlength=len(levels)))
-    for level in sorted(set(present) | set(present + 1)):
-        lower = idx == level          # pixels whose bracket starts at this level
-        upper = (idx == level - 1) & (frac > 0)  # pixels whose bracket ends at this level
-        use = lower | upper
-        if not use.any():
+    for b0 in range(0, h, _BAND_ROWS):
+        b1 = min(b0 + _BAND_ROWS, h)
+        band = img[b0:b1]
+        lit = band != 0
+        if not lit.any():
             continue
-        kern = core_kernel(float(levels[level]), f_number, wavelength_um, pixel_um)
-        reach = kern.shape[0] // 2 + 1
-        # filter band by band over the columns that need this level (plus the kernel's reach)
-        for b0 in range(0, h, _BAND_ROWS):
-            b1 = min(b0 + _BAND_ROWS, h)
-            cols = np.flatnonzero(use[b0:b1].any(axis=0))
+        c = np.clip(blur_px[b0:b1], 0.0, levels[-1])
+        idx = np.clip(np.searchsorted(levels, c, side="right") - 1, 0, len(levels) - 2)
+        frac = ((c - levels[idx]) / (levels[idx + 1] - levels[idx])).astype(np.float32)
+        present = np.flatnonzero(np.bincount(idx[lit], minlength=len(levels)))
+        for level in sorted(set(present) | set(present + 1)):
+            lower = (idx == level) & lit                  # bracket starts at this level
+            upper = (idx == level - 1) & (frac > 0) & lit  # bracket ends at this level
+            use = lower | upper
+            cols = np.flatnonzero(use.any(axis=0))
             if cols.size == 0:
                 continue
-            r0, r1 = max(b0 - reach, 0), min(b1 + reach, h)
-            c0, c1 = max(cols[0] - reach, 0), min(cols[-1] + 1 + reach, w)
-            blurred = cv2.filter2D(img[r0:r1, c0:c1], -1, kern, borderType=cv2.BORDER_REFLECT)
-            sub = (slice(b0, b1), slice(c0, c1))
-            weight = (np.where(lower[sub], 1.0 - frac[sub], 0.0)
-                      + np.where(upper[sub], frac[sub], 0.0)).astype(np.float32)
-            out[sub] += weight * blurred[b0 - r0:b1 - r0]
+            c0, c1 = int(cols[0]), int(cols[-1]) + 1
+            weight = (np.where(lower[:, c0:c1], 1.0 - frac[:, c0:c1], 0.0)
+                      + np.where(upper[:, c0:c1], frac[:, c0:c1], 0.0)).astype(np.float32)
+            kern = core_kernel(float(levels[level]), f_number, wavelength_um, pixel_um)
+            reach = kern.shape[0] // 2
+            block = cv2.copyMakeBorder(band[:, c0:c1] * weight, reach, reach, reach, reach,
+                                       cv2.BORDER_CONSTANT, value=0.0)
+            spread = cv2.filter2D(block, -1, kern, borderType=cv2.BORDER_CONSTANT)
+            # the spread block covers rows b0-reach..b1+reach, cols c0-reach..c1+reach
+            r_lo, r_hi = max(b0 - reach, 0), min(b1 + reach, h)
+            k_lo, k_hi = max(c0 - reach, 0), min(c1 + reach, w)
+            out[r_lo:r_hi, k_lo:k_hi] += spread[r_lo - (b0 - reach):r_hi - (b0 - reach),
+                                                k_lo - (c0 - reach):k_hi - (c0 - reach)]
     return out
 
 
