@@ -37,7 +37,10 @@ px, whose window has no texture or whose match leaves the right view, keep their
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -59,6 +62,15 @@ _PREFILTER = _prefilter_kernel()
 # Polynomial coefficients a0..a3 of the B-spline on [n, n+1] from the taps c[n-1..n+2].
 _BASIS = np.array([[1, 4, 1, 0], [-3, 0, 3, 0], [3, -6, 3, 0], [-1, 3, -3, 1]],
                   dtype=np.float32) / 6.0
+
+
+_STRIP = 64  # rows per work item: a strip's temporaries stay in cache
+
+
+@lru_cache(maxsize=1)
+def _pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=max(1, min(8, os.cpu_count() or 1)),
+                              thread_name_prefix="ocfn-refine")
 
 
 @dataclass(frozen=True)
@@ -191,9 +203,6 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     grad_l = cv2.filter2D(cv2.filter2D(L, cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT),
                           cv2.CV_32F, np.array([[-0.5, 0, 0.5]], np.float32),
                           borderType=cv2.BORDER_REFLECT)
-    xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
-    rows = np.ascontiguousarray(
-        np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
     d0 = disparity.copy()
     d0[~valid] = 0
     d = d0.copy()
@@ -201,16 +210,29 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     active = valid
     if params.max_spread is not None:
         active = valid & (_local_spread(d0, valid, win) <= params.max_spread)
-    for _ in range(params.iterations):
-        # x - d = (x - 1 - floor(d)) + (1 - frac(d)): the integer tap n and the fraction f in
-        # (0, 1], without forming x - d in float32 (which would round at ~1e-4 px).
-        whole = np.floor(d)
+    inside = np.empty((h, w), bool)
+    num = np.empty((h, w), np.float32)
+    gg = np.empty((h, w), np.float32)
+    strips = [(r, min(r + _STRIP, h)) for r in range(0, h, _STRIP)]
+    xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
+
+    def terms(rows: tuple[int, int]) -> None:
+        # Per-pixel terms of the update for one strip of rows (cache-sized; strips run on
+        # all cores since NumPy and OpenCV release the GIL).
+        r0, r1 = rows
+        ds = d[r0:r1]
+        # x - d = (x - 1 - floor(d)) + (1 - frac(d)): the integer tap n and the fraction f
+        # in (0, 1], without forming x - d in float32 (which would round at ~1e-4 px).
+        whole = np.floor(ds)
         n = xs1 - whole
         f = whole
         f += 1
-        f -= d
-        inside = (n >= 1) & (n <= w - 3) & active
-        a0, a1, a2, a3 = (cv2.remap(c, n, rows, cv2.INTER_NEAREST,
+        f -= ds
+        ins = (n >= 1) & (n <= w - 3) & active[r0:r1]
+        inside[r0:r1] = ins
+        ys = np.broadcast_to(np.arange(r0, r1, dtype=np.float32)[:, None], n.shape)
+        ys = np.ascontiguousarray(ys)
+        a0, a1, a2, a3 = (cv2.remap(c, n, ys, cv2.INTER_NEAREST,
                                     borderMode=cv2.BORDER_REPLICATE) for c in coeffs)
         # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' + R'(x - d) = 2g, by Horner
         value = a3 * f
@@ -219,27 +241,30 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         value += a1
         value *= f
         value += a0
-        np.subtract(L, value, out=value)
-        slope = a3 * f
-        slope *= 3
-        slope += a2
-        slope += a2
-        slope *= f
-        slope += a1
-        slope += grad_l
-        slope *= inside
-        g2 = slope
+        np.subtract(L[r0:r1], value, out=value)
+        g2 = a3 * f
+        g2 *= 3
+        g2 += a2
+        g2 += a2
+        g2 *= f
+        g2 += a1
+        g2 += grad_l[r0:r1]
+        g2 *= ins
         # d_new = sum(g^2 d - g r) / sum(g^2) = sum(g2^2 d - 2 g2 r) / sum(g2^2)
-        gg = g2 * g2
+        np.multiply(g2, g2, out=gg[r0:r1])
         value *= g2
         value += value
-        num = gg * d
-        num -= value
-        num = cv2.boxFilter(num, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
+        out = num[r0:r1]
+        np.multiply(gg[r0:r1], ds, out=out)
+        out -= value
+
+    for _ in range(params.iterations):
+        list(_pool().map(terms, strips))
+        box_num = cv2.boxFilter(num, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
         den = cv2.boxFilter(gg, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
         ok = inside & (den > 0)
         den[~ok] = 1
-        step = num
+        step = box_num
         step /= den
         step -= d
         step *= ok
