@@ -62,7 +62,7 @@ GAUSSIAN_SIGMA = 0.3 * ((GAUSSIAN_KSIZE - 1) * 0.5 - 1) + 0.8
 _HUBER_K = 1.345
 _IRLS_ITERATIONS = 8
 #: the robust fit uses at most this many stereo pixels (an even, deterministic subsample)
-_ROBUST_MAX_POINTS = 1 << 18
+_ROBUST_MAX_POINTS = 1 << 16
 
 
 @dataclass(frozen=True)
@@ -102,20 +102,22 @@ def _linear_fit(
     x: np.ndarray, y: np.ndarray, weights: np.ndarray | None = None
 ) -> tuple[float, float]:
     """Weighted least-squares line ``y ≈ a·x + b`` in float64 (eq. 3–4 when unweighted)."""
+    # float64 means, then centred products summed pairwise in float64 (exact enough for float32
+    # data); no BLAS call, which threads badly on a busy machine
     if weights is None:
-        x_mean = float(x.mean())
-        y_mean = float(y.mean())
-        dx = x - x_mean
-        sxx = float(np.dot(dx, dx))
-        sxy = float(np.dot(dx, y - y_mean))
+        x_mean = float(np.mean(x, dtype=np.float64))
+        y_mean = float(np.mean(y, dtype=np.float64))
+        dx = x - x.dtype.type(x_mean)
+        sxx = float(np.sum(dx * dx, dtype=np.float64))
+        sxy = float(np.sum(dx * (y - y.dtype.type(y_mean)), dtype=np.float64))
     else:
         total = float(weights.sum())
-        x_mean = float(np.dot(weights, x)) / total
-        y_mean = float(np.dot(weights, y)) / total
+        x_mean = float(np.sum(weights * x)) / total
+        y_mean = float(np.sum(weights * y)) / total
         dx = x - x_mean
         wdx = weights * dx
-        sxx = float(np.dot(wdx, dx))
-        sxy = float(np.dot(wdx, y - y_mean))
+        sxx = float(np.sum(wdx * dx))
+        sxy = float(np.sum(wdx * (y - y_mean)))
     if sxx <= 1e-12 * max(1.0, x_mean * x_mean) * x.size:
         return 0.0, y_mean  # a constant prior carries no scale: D_scaled = mean stereo depth
     a = sxy / sxx
@@ -124,9 +126,7 @@ def _linear_fit(
 
 def _huber_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Huber IRLS line fit; the scale of the residuals is re-estimated by the MAD each round."""
-    if x.size > _ROBUST_MAX_POINTS:
-        step = int(np.ceil(x.size / _ROBUST_MAX_POINTS))
-        x, y = x[::step], y[::step]
+    x, y = x.astype(np.float64), y.astype(np.float64)
     a, b = _linear_fit(x, y)
     for _ in range(_IRLS_ITERATIONS):
         residual = np.abs(y - (a * x + b))
@@ -172,8 +172,13 @@ def fit_scale(
     n = int(np.count_nonzero(valid))
     if n == 0:
         raise NoStereoMatchesError("no stereo pixel to fit the monocular scale to (N = 0)")
-    x = relative[valid].astype(np.float64)
-    y = stereo_depth[valid].astype(np.float64)
+    if robust and n > _ROBUST_MAX_POINTS:  # an even, deterministic subsample of the points
+        chosen = np.flatnonzero(valid)[:: int(np.ceil(n / _ROBUST_MAX_POINTS))]
+        x = relative.ravel()[chosen].astype(np.float64)
+        y = stereo_depth.ravel()[chosen].astype(np.float64)
+    else:
+        x = relative[valid]
+        y = stereo_depth[valid]
     if space == "inverse":
         y = 1.0 / y
     a, b = _huber_fit(x, y) if robust else _linear_fit(x, y)
@@ -284,7 +289,7 @@ def fuse(
     fit = fit_scale(prior, stereo_depth, space=space, robust=(mode == "robust"))
     if fit.a == 0.0:
         warnings.append("the monocular prior is constant over the stereo pixels: scale a set to 0")
-    far_mm = 10.0 * float(np.nanmax(stereo_depth))
+    far_mm = 10.0 * float(np.nanmax(stereo_depth)) if space == "inverse" else np.inf
     scaled = apply_scale(prior, fit, far_mm=far_mm)
     t1 = time.perf_counter()
     timings["fit"] = t1 - t0
@@ -302,9 +307,11 @@ def fuse(
     t4 = time.perf_counter()
     timings["interpolation"] = t4 - t3
 
-    fused = scaled.copy()
-    w = weight[needed]
-    fused[needed] = w * scaled[needed] + (np.float32(1.0) - w) * interp[needed]
+    # D_fused = D_scaled + (1 - w)·(Interp - D_scaled): dense, with 0 where Interp is not needed
+    correction = interp - scaled
+    correction *= np.float32(1.0) - weight
+    np.copyto(correction, np.float32(0.0), where=~needed)
+    fused = scaled + correction
     timings["blend"] = time.perf_counter() - t4
     return FusionResult(
         depth=fused,

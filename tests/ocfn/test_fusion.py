@@ -50,8 +50,8 @@ def test_paper_mode_equals_a_literal_evaluation_of_eq_3_to_8(rng):
     _, stereo, relative = _scene(rng)
     result = fuse(relative, stereo, mode="paper", kind="depth")
     a, b, scaled, weight, fused = _literal_fusion(relative, stereo, fill_holes(stereo))
-    assert result.fit.a == pytest.approx(a, rel=1e-9)
-    assert result.fit.b == pytest.approx(b, rel=1e-9)
+    assert result.fit.a == pytest.approx(a, rel=1e-6)  # float32 data, float64 sums
+    assert result.fit.b == pytest.approx(b, rel=1e-6)
     assert result.fit.n == int(np.isfinite(stereo).sum())
     for array in (result.depth, result.scaled, result.weight, result.certainty):
         assert array.dtype == np.float32

@@ -198,3 +198,13 @@ def test_options_are_validated():
     with pytest.raises(ValueError, match="mono"):
         PipelineOptions(mono="")
     assert PipelineOptions(depth_range_mm=[200, 300]).depth_range_mm == (200.0, 300.0)
+
+
+def test_package_exports_resolve():
+    import ocfn
+
+    for name in ocfn.__all__:
+        assert getattr(ocfn, name) is not None, name
+    assert ocfn.run_pipeline is run_pipeline
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        ocfn.nothing  # noqa: B018
