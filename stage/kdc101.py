@@ -29,6 +29,7 @@ from stage.units import (
     get_actuator,
     mm_to_counts,
     move_duration_s,
+    status_velocity_to_mm_s,
     velocity_from_apt,
     velocity_to_apt,
 )
@@ -192,7 +193,7 @@ class KDC101:
         with self._lock:
             self.conn.raise_pending_fault()
             st = self._status()
-            velocity = st.velocity / (self.profile.counts_per_mm * 2048 / 6e6)
+            velocity = status_velocity_to_mm_s(st.velocity, self.profile)
             return StageStatus(self._mm(st.position), velocity, st.bits)
 
     def enable(self, enabled: bool = True) -> None:

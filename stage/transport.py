@@ -83,7 +83,9 @@ class SerialTransport:
 
     def read(self, timeout: float) -> bytes:
         try:
-            self._ser.timeout = max(timeout, 0.0)
+            timeout = max(timeout, 0.0)
+            if self._ser.timeout != timeout:  # pyserial reconfigures the port on every change
+                self._ser.timeout = timeout
             first = self._ser.read(1)
             if not first:
                 return b""

@@ -112,6 +112,11 @@ def status_velocity(velocity_mm_s: float, profile: ActuatorProfile = Z925) -> in
     return max(-32768, min(32767, value))
 
 
+def status_velocity_to_mm_s(value: int, profile: ActuatorProfile = Z925) -> float:
+    """mm/s for the velocity field of a DC status packet (inverse of :func:`status_velocity`)."""
+    return value / (profile.counts_per_mm * SERVO_PERIOD_S)
+
+
 def move_duration_s(distance_mm: float, velocity_mm_s: float, acceleration_mm_s2: float) -> float:
     """Time of a trapezoidal move of ``distance_mm`` starting and ending at rest.
 
@@ -133,5 +138,6 @@ def move_duration_s(distance_mm: float, velocity_mm_s: float, acceleration_mm_s2
 __all__ = [
     "ACTUATORS", "SERVO_PERIOD_S", "Z925", "Z_COUNTS_PER_MM", "ActuatorProfile",
     "acceleration_from_apt", "acceleration_to_apt", "counts_to_mm", "get_actuator",
-    "mm_to_counts", "move_duration_s", "status_velocity", "velocity_from_apt", "velocity_to_apt",
+    "mm_to_counts", "move_duration_s", "status_velocity", "status_velocity_to_mm_s",
+    "velocity_from_apt", "velocity_to_apt",
 ]

@@ -13,6 +13,7 @@ from stage.errors import DeviceError, MotionError, StageError
 from stage.kdc101 import KDC101, open_stage
 from stage.messages import MsgId
 from stage.sim import UNACKED_LIMIT
+from stage.units import status_velocity_to_mm_s
 
 
 def test_keepalive_keeps_periodic_updates_coming():
@@ -94,3 +95,31 @@ def test_open_stage_options_reach_the_simulator():
         assert stage.identify().serial == "27999999"
         assert stage.travel_mm == (0.0, 6.0)
         assert stage.speedup == 50.0
+
+
+def test_status_while_cruising_reports_velocity_and_motion():
+    transport = make_sim(time_scale=5.0)
+    with KDC101(transport, speedup=5.0, margin_s=0.3) as stage:
+        stage.home()
+        errors: list[BaseException] = []
+
+        def move() -> None:
+            try:
+                stage.move_absolute(20.0)
+            except MotionError as exc:  # stopped below, on purpose
+                errors.append(exc)
+
+        mover = threading.Thread(target=move)
+        mover.start()
+        time.sleep(0.6)  # 3 s simulated: past the 1.5 s ramp, cruising at 2.3 mm/s
+        st = transport.device.status_word()
+        # stage.status() would wait for the move (commands are serialised): ask on the wire
+        reading = stage.conn.request(m.command(MsgId.MOT_REQ_DCSTATUSUPDATE, 1),
+                                     MsgId.MOT_GET_DCSTATUSUPDATE, "status", timeout_s=0.5,
+                                     tries=2)
+        status = m.unpack_dcstatus(reading.data)
+        assert st & m.BIT["moving_forward"] and st & m.BIT["active"]
+        assert status_velocity_to_mm_s(status.velocity) == pytest.approx(2.3, abs=0.1)
+        stage.stop(immediate=False)
+        mover.join(timeout=5)
+        assert len(errors) == 1 and "stopped by a stop command" in str(errors[0])
