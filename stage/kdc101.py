@@ -356,8 +356,11 @@ class KDC101:
         self.conn.send(command)
         sends = 1
 
+        # a servo may overshoot a little: only a clear excursion (> 10 µm) counts as garbled
+        off_path = slack + mm_to_counts(0.010, self.profile)
+
         def on_path(counts: int) -> bool:
-            return min(start, target) - slack <= counts <= max(start, target) + slack
+            return min(start, target) - off_path <= counts <= max(start, target) + off_path
 
         while True:
             remaining = deadline - time.monotonic()
