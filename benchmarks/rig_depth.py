@@ -11,6 +11,10 @@ coverage (share of the region with a stereo depth), stereo median error and RMSE
 inclined sheet the tilt of a plane fitted to the fused depth is compared with the truth's.
 
     python benchmarks/rig_depth.py [--seed 1] [--mono guided] [--calibration rig|fitted]
+                                   [--save-images DIR]
+
+``--save-images`` writes ``DIR/<scene>_depth.png``: the rectified left view, the true depth
+and the fused depth (same colour scale, NaN black), 4× smaller.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -57,6 +62,27 @@ def _stats(estimate: np.ndarray, truth: np.ndarray, mask: np.ndarray
             float(np.sqrt(np.mean(err[finite] ** 2))), within)
 
 
+def save_depth_figure(path: Path, left: np.ndarray, truth: np.ndarray, fused: np.ndarray, *,
+                      factor: int = 4) -> None:
+    """Rectified left view | true depth | fused depth, side by side (8-bit colour PNG)."""
+    lo, hi = np.nanpercentile(truth, (1, 99))
+    size = (truth.shape[1] // factor, truth.shape[0] // factor)
+
+    def colour(depth: np.ndarray) -> np.ndarray:
+        scaled = np.clip((depth - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
+        img = cv2.applyColorMap(np.rint(np.nan_to_num(scaled) * 255).astype(np.uint8),
+                                cv2.COLORMAP_TURBO)
+        img[~np.isfinite(depth)] = 0
+        return cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+
+    grey = left.astype(np.float32)
+    g_lo, g_hi = np.percentile(grey, (0.5, 99.5))
+    grey = np.rint(np.clip((grey - g_lo) / max(g_hi - g_lo, 1.0), 0, 1) * 255).astype(np.uint8)
+    grey = cv2.cvtColor(cv2.resize(grey, size, interpolation=cv2.INTER_AREA), cv2.COLOR_GRAY2BGR)
+    gap = np.full((size[1], 8, 3), 255, np.uint8)
+    cv2.imwrite(str(path), np.hstack([grey, gap, colour(truth), gap, colour(fused)]))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=1)
@@ -65,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--calibration", choices=("rig", "fitted"), default="rig")
     parser.add_argument("--erode", type=int, default=3, help="px removed around each region")
     parser.add_argument("--scenes", nargs="*", default=list(SCENES))
+    parser.add_argument("--save-images", type=Path, default=None, metavar="DIR")
     args = parser.parse_args(argv)
 
     from inspection.cameras import VirtualRig
@@ -91,6 +118,10 @@ def main(argv: list[str] | None = None) -> int:
                               PipelineOptions(**options))
         elapsed = time.perf_counter() - t0
         truth = cap.truth
+        if args.save_images:
+            args.save_images.mkdir(parents=True, exist_ok=True)
+            save_depth_figure(args.save_images / f"{scene}_depth.png", result.rectified_left,
+                              truth.depth_mm, result.depth)
         for region in regions:
             mask = cv2.erode(truth.mask(region).astype(np.uint8), kernel).astype(bool)
             true_mm = float(np.median(truth.depth_mm[mask]))
