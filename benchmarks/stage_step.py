@@ -24,9 +24,11 @@ from stage.units import Z925, move_duration_s
 STEP_MM = 0.030
 
 
-def measure(url: str, steps: int) -> list[float]:
+def measure(url: str, steps: int) -> tuple[list[float], float]:
+    """Step times (s), and the profile's own duration at the controller's parameters (s)."""
     times = []
     with open_stage(url) as stage:
+        velocity, acceleration = stage.velocity_params()
         stage.home()
         stage.move_absolute(5.0)
         for i in range(steps):
@@ -35,32 +37,33 @@ def measure(url: str, steps: int) -> list[float]:
             got = stage.move_absolute(target)
             times.append(time.perf_counter() - t0)
             assert abs(got - target) < 0.5e-3, (got, target)
-    return times
+    return times, move_duration_s(STEP_MM, velocity, acceleration)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20)
     args = parser.parse_args(argv)
-    profile_s = move_duration_s(STEP_MM, Z925.velocity_mm_s, Z925.acceleration_mm_s2)
-    rows = [("sim:// (in-process)", measure("sim://", args.steps))]
+    rows = [("sim:// (in-process)", *measure("sim://", args.steps))]
     with tempfile.TemporaryDirectory() as tmp:
         link = Path(tmp) / "stage"
         proc = subprocess.Popen([sys.executable, "-m", "inspection.cli", "stage", "serve-sim",
                                  "--link", str(link)], stdout=subprocess.PIPE, text=True)
         try:
             proc.stdout.readline()
-            rows.append(("pty (serve-sim)", measure(str(link), args.steps)))
+            rows.append(("pty (serve-sim)", *measure(str(link), args.steps)))
         finally:
             proc.terminate()
             proc.communicate(timeout=5)
-    print(f"30 µm step, {Z925.velocity_mm_s} mm/s, {Z925.acceleration_mm_s2} mm/s², "
-          f"real-time simulator; profile alone {profile_s * 1000:.1f} ms; {args.steps} steps")
-    print(f"{'transport':<22}{'best ms':>10}{'median ms':>11}{'worst ms':>10}{'overhead ms':>13}")
-    for name, t in rows:
+    print(f"30 µm step at the default {Z925.velocity_mm_s} mm/s, {Z925.acceleration_mm_s2} mm/s², "
+          f"real-time simulator, {args.steps} steps; 'profile' is 2·sqrt(d/a) at the "
+          f"controller's own (rounded) parameters")
+    print(f"{'transport':<22}{'profile ms':>11}{'best ms':>10}{'median ms':>11}{'worst ms':>10}"
+          f"{'median overhead ms':>20}")
+    for name, t, profile_s in rows:
         best, med, worst = min(t), statistics.median(t), max(t)
-        print(f"{name:<22}{best * 1000:>10.1f}{med * 1000:>11.1f}{worst * 1000:>10.1f}"
-              f"{(med - profile_s) * 1000:>13.1f}")
+        print(f"{name:<22}{profile_s * 1000:>11.1f}{best * 1000:>10.1f}{med * 1000:>11.1f}"
+              f"{worst * 1000:>10.1f}{(med - profile_s) * 1000:>20.1f}")
     return 0
 
 

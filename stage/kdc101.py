@@ -308,9 +308,10 @@ class KDC101:
             raise LimitError(f"distance must be a finite number of mm, got {distance_mm!r}")
         with self._lock:
             self.conn.raise_pending_fault()
-            target = self._mm(self._position_counts()) + distance_mm
+            here = self._stable_position_counts()
+            target = self._mm(here) + distance_mm
             self._check_target(target, f"target (current position + {distance_mm} mm)")
-            return self._move_counts(mm_to_counts(target, self.profile), target)
+            return self._move_counts(mm_to_counts(target, self.profile), target, start=here)
 
     def _budget_s(self, distance_counts: int) -> float:
         """Time allowed for a move: 1.5 × its trapezoidal duration + the margin."""
@@ -318,10 +319,10 @@ class KDC101:
                                    self._acceleration_mm_s2)
         return 1.5 * duration / self.speedup + self.margin_s
 
-    def _move_counts(self, target: int, target_mm: float) -> float:
+    def _move_counts(self, target: int, target_mm: float, *, start: int | None = None) -> float:
         command = m.command(MsgId.MOT_MOVE_ABSOLUTE, data=m.pack_chan_i32(target))
         try:
-            return self._run_move(command, target, target_mm)
+            return self._run_move(command, target, target_mm, start)
         except BaseException:  # a timeout, a fault, Ctrl-C: never leave the motor running
             self._safe_stop()
             raise
@@ -336,7 +337,26 @@ class KDC101:
                 return self._mm(counts)
         return None
 
-    def _run_move(self, command: bytes, target: int, target_mm: float) -> float:
+    def _stable_position_counts(self) -> int:
+        """The position counter, read until two readings agree (a garbled reply is caught)."""
+        slack = self.tolerance_counts + 2
+        previous = self._position_counts()
+        for _ in range(self.tries):
+            counts = self._position_counts()
+            if abs(counts - previous) <= slack:
+                return counts
+            previous = counts
+        raise ProtocolError(f"the position counter gives no two agreeing readings in "
+                            f"{self.tries + 1} tries (last {self._mm(previous):.6f} mm)")
+
+    def _confirm_trouble(self, st: m.DcStatus) -> bool:
+        """Whether a second status agrees with ``st`` on the limit/fault bits and position."""
+        again = self._status()
+        return bool(again.bits & _TROUBLE) and \
+            abs(again.position - st.position) <= self.tolerance_counts + 2
+
+    def _run_move(self, command: bytes, target: int, target_mm: float,
+                  start: int | None) -> float:
         """Send a move, wait for its end, verify; resend if the command was lost or garbled.
 
         The deadline starts at the budget for the whole distance and is pushed out, to the
@@ -347,7 +367,8 @@ class KDC101:
         """
         what = f"the end of the move to {target_mm:.6f} mm"
         stops = self._stops
-        start = self._position_counts()
+        if start is None:
+            start = self._stable_position_counts()
         slack = self.tolerance_counts + 2
         budget = self._budget_s(target - start)
         deadline = time.monotonic() + budget
@@ -393,7 +414,7 @@ class KDC101:
                 pos = self._arrived(st, target)
                 if pos is not None:
                     return pos  # arrived; the end-of-move message was lost on the way
-                if st.bits & _TROUBLE and not garbled:
+                if st.bits & _TROUBLE and not garbled and self._confirm_trouble(st):
                     raise MotionError(
                         f"the move to {target_mm:.6f} mm ended at {self._mm(here):.6f} mm: "
                         f"{', '.join(m.status_flags(st.bits & _TROUBLE))}")
@@ -403,7 +424,7 @@ class KDC101:
                     f"{self._mm(here):.6f} mm after {sends} commands")
             if st.bits & m.MOVING_MASK:
                 self._stop_motor(immediate=True)  # heading somewhere else: a garbled command
-            start = self._position_counts()
+            start = self._stable_position_counts()
             best = abs(target - start)
             deadline = time.monotonic() + self._budget_s(target - start)
             after = self.conn.snapshot(*_END_OF_MOVE)

@@ -107,7 +107,7 @@ def test_home_waits_for_move_homed():
 def test_move_absolute_verifies_against_the_counter():
     move = bytes.fromhex("53 04 06 00 d0 01 01 00 fb 86 00 00")  # 34555 counts = 1.0 mm
     assert move == apt.mot_move_absolute(D, H, 1, 34555)
-    pairs = [(REQ_POS, _pos_reply(0)),
+    pairs = [(REQ_POS, _pos_reply(0)), (REQ_POS, _pos_reply(0)),  # two agreeing readings
              (move, m.reply(MsgId.MOT_MOVE_COMPLETED, data=_status(34555))),
              (REQ_POS, _pos_reply(34555))]
     got, _ = _run(pairs, lambda s: s.move_absolute(1.0))
