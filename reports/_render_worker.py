@@ -1,0 +1,89 @@
+"""Subprocess that renders meshes with Open3D's offscreen renderer (``python -m``, not imported).
+
+Usage: ``python -m reports._render_worker JOBS.json`` where JOBS.json is
+``{"width": W, "height": H, "jobs": [{"mesh": PLY, "out": PNG, "view": [dx, dy, dz],
+"up": [ux, uy, uz], "fov_deg": 30}]}``; ``--probe`` renders one small triangle instead.
+
+It runs in its own process because a renderer that cannot start (no Vulkan/EGL driver) may abort
+the whole interpreter; the report reads only the PNG files it leaves behind. Each line it prints
+on stdout starting with ``rendered`` names one finished image.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+
+def _render(jobs: dict) -> int:
+    import cv2
+    import numpy as np
+    import open3d as o3d
+    from open3d.visualization import rendering
+
+    width, height = int(jobs["width"]), int(jobs["height"])
+    renderer = rendering.OffscreenRenderer(width, height)
+    renderer.scene.set_background([1.0, 1.0, 1.0, 1.0])
+    renderer.scene.scene.set_sun_light([-0.3, -0.5, -0.8], [1.0, 1.0, 1.0], 90000)
+    renderer.scene.scene.enable_sun_light(True)
+    renderer.scene.scene.enable_indirect_light(True)
+    renderer.scene.scene.set_indirect_light_intensity(45000)
+    material = rendering.MaterialRecord()
+    material.shader = "defaultLit"
+    material.base_roughness = 0.8
+    for job in jobs["jobs"]:
+        if "mesh" in job:
+            mesh = o3d.io.read_triangle_mesh(job["mesh"])
+            if len(mesh.triangles) == 0:
+                raise RuntimeError(f"{job['mesh']}: no triangles to render")
+            mesh.compute_vertex_normals()
+            geometry = mesh
+        else:  # the probe's triangle
+            geometry = o3d.geometry.TriangleMesh(
+                o3d.utility.Vector3dVector(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)),
+                o3d.utility.Vector3iVector(np.array([[0, 1, 2]], np.int32)),
+            )
+            geometry.paint_uniform_color([0.2, 0.6, 0.3])
+            geometry.compute_vertex_normals()
+        renderer.scene.clear_geometry()
+        renderer.scene.add_geometry("surface", geometry, material)
+        box = geometry.get_axis_aligned_bounding_box()
+        center = box.get_center()
+        radius = max(float(np.linalg.norm(box.get_extent())) / 2.0, 1e-6)
+        view = np.asarray(job.get("view", [0.0, -1.0, 1.2]), dtype=float)
+        view /= np.linalg.norm(view)
+        fov = float(job.get("fov_deg", 30.0))
+        distance = radius / np.sin(np.radians(fov) / 2.0) * 1.02
+        eye = center + view * distance
+        renderer.setup_camera(fov, center, eye, job.get("up", [0.0, 1.0, 0.0]))
+        image = np.asarray(renderer.render_to_image())
+        if image.size == 0 or int(image.max()) == int(image.min()):
+            raise RuntimeError("the renderer returned a blank image")
+        out = Path(job["out"])
+        tmp = out.with_name(f".{out.name}.tmp.png")
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(image, cv2.COLOR_RGB2BGR)):
+            raise OSError(f"{tmp}: could not write the rendered image")
+        os.replace(tmp, out)
+        print(f"rendered {out}", flush=True)
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    if argv[:1] == ["--probe"]:
+        out = Path(argv[1]) if len(argv) > 1 else None
+        if out is None:
+            print("usage: --probe OUT.png", file=sys.stderr)
+            return 2
+        return _render({"width": 64, "height": 48, "jobs": [{"out": str(out),
+                                                             "view": [0, 0, 1]}]})
+    if len(argv) != 1:
+        print("usage: python -m reports._render_worker JOBS.json | --probe OUT.png",
+              file=sys.stderr)
+        return 2
+    return _render(json.loads(Path(argv[0]).read_text(encoding="utf-8")))
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

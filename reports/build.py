@@ -1,0 +1,302 @@
+"""``build_report``: a run folder in, ``report.pdf`` (plus ``figures/`` and ``clouds/``) out.
+
+The report is built from the run folder alone (``docs/contracts.md`` sections 4 and 5), so an old
+run can be reported again; it never drives hardware.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import tempfile
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from reportlab.lib.units import mm
+from reportlab.platypus import KeepTogether, PageBreak, Preformatted, Spacer, Table
+
+from reports import figures as vector
+from reports.assets import Assets, build_assets
+from reports.errors import ReportError
+from reports.load import RunFolder, load_run
+from reports.pdf import FRAME_W, STYLES, fmt, grid_table, image, paragraph, verdict_table
+from reports.pdf import write_pdf as _write_pdf
+from reports.render3d import RenderOutcome, render_meshes
+
+TITLE = "OCFN Inspect acceptance report"
+
+
+def resolve_operator(run: RunFolder, operator: str | None) -> str:
+    """The operator: ``--operator``, else the manifest's, else the recipe's, else 'not recorded'."""
+    for candidate in (operator, run.manifest.get("operator"), run.recipe.get("operator"),
+                      (run.recipe.get("run") or {}).get("operator")
+                      if isinstance(run.recipe.get("run"), dict) else None):
+        if isinstance(candidate, str) and candidate.strip():
+            return candidate.strip()
+    return "not recorded"
+
+
+def _limit_text(criterion: dict) -> str:
+    limit, comparison = criterion.get("limit"), criterion.get("comparison") or ""
+    unit = criterion.get("unit") or ""
+    unit = "" if unit == "1" else f" {unit}"
+    if isinstance(limit, list | tuple) and len(limit) == 2:
+        return f"{fmt(limit[0])} to {fmt(limit[1])}{unit}"
+    return f"{comparison} {fmt(limit)}{unit}".strip()
+
+
+def _measured_text(criterion: dict) -> str:
+    unit = criterion.get("unit") or ""
+    unit = "" if unit == "1" else f" {unit}"
+    u = criterion.get("uncertainty")
+    text = fmt(criterion.get("measured"))
+    return f"{text} ± {fmt(u)}{unit}" if u is not None else f"{text}{unit}"
+
+
+def _first_page(run: RunFolder, operator: str, outcome: RenderOutcome) -> list:
+    m = run.manifest
+    recipe = m.get("recipe") if isinstance(m.get("recipe"), dict) else {}
+    story: list = [paragraph(TITLE, "title"),
+                   paragraph(f"{recipe.get('name', run.run_id)} · {run.kind}", "body"),
+                   Spacer(1, 3 * mm), verdict_table(run.verdict), Spacer(1, 4 * mm),
+                   paragraph("Acceptance criteria", "h2")]
+    rows: list[list[Any]] = [["criterion", "description", "measured ± U (k = 2)", "limit",
+                              "margin", "status"]]
+    for c in run.analysis["criteria"]:
+        rows.append([c.get("name"), c.get("description") or "", _measured_text(c),
+                     _limit_text(c), fmt(c.get("margin")), c.get("status")])
+    widths = [28 * mm, 52 * mm, 34 * mm, 28 * mm, 18 * mm, 18 * mm]
+    story.append(grid_table(rows, widths=widths, status_column=5))
+    stage = m.get("stage") if isinstance(m.get("stage"), dict) else {}
+    camera = m.get("camera") if isinstance(m.get("camera"), dict) else {}
+    calib = m.get("calibration") if isinstance(m.get("calibration"), dict) else {}
+    created = calib.get("created_utc") or ((run.calibration or {}).get("metadata") or {}).get(
+        "created_utc")
+    info = [
+        ["run id", run.run_id],
+        ["recipe", f"{recipe.get('name', '-')} (kind {recipe.get('kind', run.kind)}, "
+                   f"{recipe.get('file', 'recipe.toml')}, sha256 {recipe.get('sha256', '-')})"],
+        ["operator", operator],
+        ["started / ended (UTC)", f"{m.get('started_utc', '-')} / {m.get('ended_utc', '-')}"],
+        ["run status", str(m.get("status", "-")) + (f" ({m['error']})" if m.get("error") else "")],
+        ["steps completed", str(len(run.steps))],
+        ["camera", ", ".join(f"{k} {v}" for k, v in camera.items()) or "-"],
+        ["stage", f"{stage.get('model', '-')}, serial {stage.get('serial', '-')}, firmware "
+                  f"{stage.get('firmware', '-')}, actuator {stage.get('actuator', '-')}, "
+                  f"url {stage.get('url', '-')}"],
+        ["calibration", f"{calib.get('file', 'calibration.json')}, sha256 "
+                        f"{calib.get('sha256', '-')}, created {created or '-'}"],
+        ["software version", f"OCFN Inspect {m.get('software_version', '-')} (run); report "
+                             f"built with {_version()}"],
+        ["3D views", "Open3D offscreen renderer" if outcome.ok else
+                     f"unavailable: {outcome.reason}; 2D maps shown instead"],
+    ]
+    story += [paragraph("Run and rig", "h2"),
+              grid_table(info, widths=[36 * mm, FRAME_W - 36 * mm], header=False)]
+    for note in run.warnings:
+        story.append(paragraph(f"Note: {note}", "note"))
+    return story
+
+
+def _version() -> str:
+    try:
+        return f"OCFN Inspect {metadata.version('ocfn-inspect')}"
+    except metadata.PackageNotFoundError:
+        return "OCFN Inspect (version unknown)"
+
+
+def _sweep(run: RunFolder, figure_dir: Path) -> list:
+    response = run.analysis.get("step_response")
+    if not response:
+        return []
+    steps, fit = response["steps"], response.get("fit") or {}
+    story: list = [PageBreak(), paragraph("Step response", "h1"), paragraph(
+        f"Measured against commanded displacement of {len(steps)} positions. Test: "
+        f"{response.get('test', '-')}. Fit: slope {fmt(fit.get('slope'))} ± "
+        f"{fmt(fit.get('slope_u'))}, offset {fmt(fit.get('offset_um'))} µm, R² "
+        f"{fmt(fit.get('r2'))}, residual RMS {fmt(fit.get('residual_rms_um'))} µm, largest "
+        f"deviation {fmt(fit.get('max_deviation_um'))} µm. All steps resolved: "
+        f"{fmt(response.get('all_resolved'))}; smallest resolved step "
+        f"{fmt(response.get('smallest_resolved_step_um'))} µm; repeatability "
+        f"{fmt(response.get('repeatability_um'))} µm.")]
+    for name, drawing in (("step_response", vector.step_response_drawing(steps, fit)),
+                          ("step_residuals", vector.residuals_drawing(steps, fit))):
+        vector.save_drawing(drawing, figure_dir / name)
+        story += [Spacer(1, 2 * mm), drawing]
+    positions = {s.index: s for s in run.steps}
+    rows: list[list[Any]] = [["step", "commanded (µm)", "stage (mm)", "measured (µm)",
+                              "std (µm)", "U (µm)", "depth (mm)", "p", "resolved"]]
+    for s in steps:
+        resolved = s.get("resolved")
+        entry = positions.get(s.get("index"))
+        rows.append([s.get("index"), fmt(s.get("commanded_um")),
+                     fmt(entry.measured_mm if entry else None), fmt(s.get("measured_um")),
+                     fmt(s.get("std_um"), 3), fmt(s.get("u_um"), 3), fmt(s.get("depth_mm"), 8),
+                     fmt(s.get("p_value"), 3),
+                     "reference" if resolved is None else
+                     ("resolved" if resolved else "not resolved")])
+    story += [paragraph("Positions", "h2"),
+              grid_table(rows, status_column=8, font_size=7,
+                         widths=[12 * mm, 22 * mm, 20 * mm, 22 * mm, 17 * mm, 17 * mm, 24 * mm,
+                                 17 * mm, 25 * mm])]
+    return story
+
+
+def _cards(run: RunFolder, assets: Assets, figure_dir: Path) -> list:
+    cards = run.analysis.get("cards")
+    if not cards:
+        return []
+    rows: list[list[Any]] = [["card", "nominal (mm)", "measured (mm)", "U (mm)", "error (mm)",
+                              "error (%)", "tolerance (%)", "flatness (µm)", "status"]]
+    for c in cards:
+        rows.append([c.get("label"), fmt(c.get("nominal_mm")), fmt(c.get("measured_mm")),
+                     fmt(c.get("u_mm"), 3), fmt(c.get("error_mm"), 4), fmt(c.get("error_pct"), 4),
+                     fmt(c.get("tolerance_pct")), fmt(c.get("flatness_um"), 4), c.get("status")])
+    drawing = vector.card_error_drawing(cards)
+    vector.save_drawing(drawing, figure_dir / "card_errors")
+    story: list = [PageBreak(), paragraph("Card depths", "h1"),
+                   grid_table(rows, status_column=8, font_size=7.5), Spacer(1, 3 * mm), drawing]
+    if assets.cards_png is not None:
+        story += [paragraph("Cards on the rectified left view (masks outlined, green = PASS, "
+                            "red = FAIL)", "h2"),
+                  image(assets.cards_png, width=FRAME_W * 0.8, max_height=105 * mm)]
+    return story
+
+
+def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
+    if not assets.planes:
+        return []
+    story: list = [PageBreak(), paragraph("Deviation maps", "h1"), paragraph(
+        "Each region is refitted with a plane (total least squares on the points back-projected "
+        "with the rectified left camera); colours show the signed distance to it: green inside "
+        "the tolerance band, warm above (towards the camera), cool below, grey unmeasured. The "
+        f"scale, ±{fmt(assets.scale_um)} µm, is the same for every map of this report. Left: "
+        "Open3D offscreen rendering of the region as a relief (height = deviation, exaggerated); "
+        "right: the 2D map in pixels of the rectified left view.")]
+    if not outcome.ok:
+        story.append(paragraph(f"3D views unavailable ({outcome.reason}); the 2D maps are "
+                               "shown instead.", "note"))
+    bar = vector.deviation_colorbar(scale_um=assets.scale_um,
+                                    tolerance_um=assets.planes[0].deviation.tolerance_um)
+    story.append(bar)
+    half = (FRAME_W - 6 * mm) / 2
+    for number, plane in enumerate(assets.planes):
+        dev, entry = plane.deviation, plane.entry
+        if number and number % 2 == 0:
+            story += [PageBreak(), paragraph("Deviation maps (continued)", "h1"), bar]
+        heading = paragraph(f"Step {dev.step}, region {dev.region}: flatness (peak to valley) "
+                            f"{fmt(entry.get('ptv_um'), 4)} µm", "h2")
+        flat = image(plane.map_png, width=half, max_height=70 * mm)
+        if outcome.ok and plane.view_png.is_file():
+            cells = [[image(plane.view_png, width=half, max_height=70 * mm), flat]]
+        else:
+            cells = [[paragraph("3D view unavailable: see the note above", "caption"), flat]]
+        table = Table(cells, colWidths=[half + 3 * mm, half + 3 * mm])
+        caption = paragraph(
+            f"analysis: depth {fmt(entry.get('depth_mm'), 8)} mm, RMS {fmt(entry.get('rms_um'), 4)}"
+            f" µm, peak to valley {fmt(entry.get('ptv_um'), 4)} µm, tolerance "
+            f"±{fmt(entry.get('tolerance_um'))} µm. Report refit: RMS {dev.rms_um:.3g} µm, peak "
+            f"to valley {dev.ptv_um:.4g} µm over {dev.n_px} px, {plane.within_pct:.1f} % inside "
+            f"the tolerance; relief exaggerated ×{plane.exaggeration:.3g}.", "small")
+        story.append(KeepTogether([heading, table, caption, Spacer(1, 3 * mm)]))
+    return story
+
+
+def _comparison(assets: Assets, outcome: RenderOutcome) -> list:
+    comp = assets.comparison
+    if comp is None:
+        return []
+    panels = list(comp.panels)
+    if outcome.ok and comp.surface_png.is_file():
+        panels.append(("rendered 3D surface (Open3D)", comp.surface_png))
+    width = (FRAME_W - 4 * mm) / max(len(panels), 1)
+    images = [[image(path, width=width - 2 * mm, max_height=70 * mm) for _, path in panels],
+              [paragraph(label, "caption") for label, _ in panels]]
+    text = (f"Step {comp.step}. Like the paper's Fig. 4: the view, the physics-based stereo "
+            f"depth ({comp.stereo_valid_pct:.1f} % of pixels have one), the OCFN fused depth and "
+            "a rendered 3D surface of the fused depth.")
+    if comp.truth_error_mm is not None:
+        text += f" Median |OCFN depth - ground truth| (virtual rig): {comp.truth_error_mm:.4g} mm."
+    story: list = [PageBreak(), paragraph("Depth comparison", "h1"), paragraph(text),
+                   Table(images, colWidths=[width] * len(panels)),
+                   vector.depth_colorbar(low_mm=comp.low_mm, high_mm=comp.high_mm)]
+    if not outcome.ok:
+        story.append(paragraph(f"3D surface unavailable ({outcome.reason}).", "note"))
+    return story
+
+
+def _appendix(run: RunFolder, assets: Assets, outcome: RenderOutcome) -> list:
+    statement = run.analysis.get("uncertainty_statement") or "No uncertainty statement recorded."
+    manifest = {k: v for k, v in run.manifest.items() if k != "steps"}
+    environment = (f"Python {platform.python_version()}; " + ", ".join(
+        f"{name} {_dist(name)}" for name in ("numpy", "open3d", "reportlab", "opencv-contrib-"
+                                             "python-headless")))
+    story: list = [PageBreak(), paragraph("Uncertainty", "h1"), paragraph(statement),
+                   paragraph("Appendix A: recipe", "h1"),
+                   Preformatted(run.recipe_text or "(recipe.toml missing)", STYLES["code"]),
+                   paragraph("Appendix B: configuration", "h1"),
+                   paragraph("Run manifest (without the step journal)", "h2"),
+                   Preformatted(json.dumps(manifest, indent=2, default=str), STYLES["code"])]
+    if run.calibration is not None:
+        story += [paragraph("Calibration", "h2"),
+                  Preformatted(json.dumps(run.calibration, indent=1, default=str)[:6000],
+                               STYLES["code"])]
+    story += [paragraph("Report environment", "h2"), paragraph(environment, "small"),
+              paragraph(f"Files written: {len(assets.clouds)} step point clouds and "
+                        f"{len(assets.planes)} deviation clouds in clouds/, figures in figures/. "
+                        f"3D rendering: {'ok' if outcome.ok else outcome.reason}.", "small")]
+    return story
+
+
+def _dist(name: str) -> str:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "-"
+
+
+def build_report(run_dir: str | Path, *, operator: str | None = None,
+                 out: str | Path | None = None) -> Path:
+    """Build the acceptance report of a run folder.
+
+    Parameters
+    ----------
+    run_dir : path
+        A finished or interrupted run folder (``docs/contracts.md`` section 4).
+    operator : str, optional
+        Overrides the operator named in the manifest or the recipe.
+    out : path, optional
+        Where to write the PDF; default ``RUN_DIR/report.pdf``.
+
+    Returns
+    -------
+    Path of the PDF. ``figures/*.png`` and ``clouds/*.ply`` are written into the run folder.
+
+    Raises
+    ------
+    ReportError
+        The run folder is missing, broken or breaks the contract.
+    """
+    run = load_run(run_dir)
+    target = Path(out) if out is not None else run.path / "report.pdf"
+    if target.exists() and target.is_dir():
+        raise ReportError(f"{target}: --out must be a file path, not a folder")
+    with tempfile.TemporaryDirectory(prefix="ocfn-report-") as scratch:
+        assets = build_assets(run, Path(scratch))
+        outcome = render_meshes(assets.jobs)
+    run.warnings.extend(assets.warnings)
+    who = resolve_operator(run, operator)
+    built = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    story = _first_page(run, who, outcome)
+    story.append(paragraph(f"Report built {built}.", "small"))
+    story += _sweep(run, run.path / "figures")
+    story += _cards(run, assets, run.path / "figures")
+    story += _deviation(assets, outcome)
+    story += _comparison(assets, outcome)
+    story += _appendix(run, assets, outcome)
+    return _write_pdf(target, story, run_id=run.run_id, title=TITLE)
+
+
+__all__ = ["build_report", "resolve_operator"]

@@ -1,0 +1,14 @@
+"""Errors raised while building a report. Every message names the file, the field and the rule."""
+
+from __future__ import annotations
+
+
+class ReportError(Exception):
+    """A run folder cannot be reported: a file is missing, malformed or breaks the contract."""
+
+
+class RenderUnavailable(ReportError):
+    """Open3D's offscreen renderer could not produce an image (the report falls back to 2D)."""
+
+
+__all__ = ["RenderUnavailable", "ReportError"]
