@@ -400,6 +400,10 @@ class KDC101:
                 raise MotionError(f"the move to {target_mm:.6f} mm was stopped by a stop "
                                   f"command at {self._mm(here):.6f} mm")
             garbled = not on_path(here)
+            if garbled:  # one garbled status must not stop a good move: look again
+                st = self._status()
+                here = st.position
+                garbled = not on_path(here)
             if st.bits & m.MOVING_MASK and not garbled:
                 if abs(target - here) < best - slack:  # progress: allow for what is left
                     best = abs(target - here)
