@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.ndimage import map_coordinates
 
 from inspection.cameras.virtual import textures
 from inspection.cameras.virtual.scene import ObjectSpec, Scene, rotation_matrix
@@ -200,6 +201,54 @@ def _intersect(surface: Surface, o: np.ndarray, dx, dy, dz):
     return t, col, row, (nx / norm, ny / norm, nz / norm)
 
 
+def _footprint(rays: Rays, t, dx, dy, dz, normal) -> float:
+    """Pixel footprint (mm) on a surface, from a sparse sample of its hits (for prefiltering)."""
+    sample = t[::8, ::8]
+    finite = np.isfinite(sample)
+    if not finite.any():
+        return 0.0
+    rng_mm = float(np.median(sample[finite]))
+    ddx, ddy, ddz = dx[::8, ::8][finite], dy[::8, ::8][finite], dz[::8, ::8][finite]
+    nrm = [np.broadcast_to(nk, dx.shape)[::8, ::8][finite] for nk in normal]
+    dn = np.sqrt(ddx * ddx + ddy * ddy + ddz * ddz)
+    cos = np.abs(ddx * nrm[0] + ddy * nrm[1] + ddz * nrm[2]) / dn
+    return rays.pixel_angle * rng_mm * float(np.median(dn)) / max(float(np.median(cos)), 0.25)
+
+
+def _radiance(surf: Surface, col_mm, row_mm, normal, footprint: float, light: np.ndarray,
+              ambient: float, *, sparse: bool = False) -> np.ndarray:
+    """Shaded radiance of a surface at texture positions (mm): albedo × Lambert."""
+    image = surf.texture.prefiltered(footprint)
+    texel = np.float32(surf.texture.texel_mm)
+    map_x = col_mm / texel - np.float32(0.5)
+    map_y = row_mm / texel - np.float32(0.5)
+    np.nan_to_num(map_x, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    np.nan_to_num(map_y, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    if sparse:  # a few scattered samples: bilinear lookup without building 2-D maps
+        albedo = map_coordinates(image, [map_y.ravel(), map_x.ravel()], order=1,
+                                 mode="nearest").reshape(map_x.shape)
+    else:
+        albedo = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE)
+    return albedo * _shade(*normal, light, ambient)
+
+
+#: sub-pixel offsets of the 2×2 supersampling applied to pixels on object silhouettes
+_EDGE_SAMPLES = ((-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25))
+
+
+def _silhouette_pixels(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of pixels whose 4-neighbourhood sees another surface."""
+    edge = np.zeros(labels.shape, bool)
+    horiz = labels[:, 1:] != labels[:, :-1]
+    vert = labels[1:, :] != labels[:-1, :]
+    edge[:, 1:] |= horiz
+    edge[:, :-1] |= horiz
+    edge[1:, :] |= vert
+    edge[:-1, :] |= vert
+    return np.nonzero(edge)
+
+
 def cast(surfaces: list[Surface], rays: Rays, *, scene: Scene | None = None,
          shade: bool = True) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
     """Ray-cast every surface; the nearest hit wins.
@@ -207,6 +256,11 @@ def cast(surfaces: list[Surface], rays: Rays, *, scene: Scene | None = None,
     Returns ``(radiance, depth, labels)``: relative radiance (H, W) float32 (``None`` when
     ``shade`` is false), depth Z along the camera axis in mm (H, W) float32, ``inf`` where
     nothing is hit, and the label id of the visible surface (H, W) int16, 0 where none.
+    Textures are prefiltered for the pixel footprint; pixels on a silhouette (where two
+    surfaces meet) are supersampled 2×2 so that edges are anti-aliased too. Labels, and the
+    depth when ``shade`` is false (ground truth), are those of the pixel centre; with ``shade``
+    a silhouette pixel's depth is the light-weighted depth of its sub-samples, the depth its
+    light comes from (what the defocus blur must use).
     """
     h, w = rays.shape
     depth = np.full((h, w), np.inf, np.float32)
@@ -218,6 +272,7 @@ def cast(surfaces: list[Surface], rays: Rays, *, scene: Scene | None = None,
             raise CameraError("cast(shade=True) needs the scene for its lighting")
         light = np.asarray(scene.light_direction, np.float32)
         light /= np.linalg.norm(light)
+    footprints: dict[int, float] = {}
     for surf in surfaces:
         box = _bbox(surf, rays)
         if box is None:
@@ -231,26 +286,54 @@ def cast(surfaces: list[Surface], rays: Rays, *, scene: Scene | None = None,
         labels[box][closer] = surf.label_id
         if not shade:
             continue
-        # anti-aliasing: prefilter the texture for the pixel footprint on the surface
-        sample = t[::8, ::8]
-        finite = np.isfinite(sample)
-        if finite.any():
-            rng_mm = float(np.median(sample[finite]))
-            ddx, ddy, ddz = dx[::8, ::8][finite], dy[::8, ::8][finite], dz[::8, ::8][finite]
-            nrm = [np.broadcast_to(nk, dx.shape)[::8, ::8][finite] for nk in normal]
-            dn = np.sqrt(ddx * ddx + ddy * ddy + ddz * ddz)
-            cos = np.abs(ddx * nrm[0] + ddy * nrm[1] + ddz * nrm[2]) / dn
-            footprint = rays.pixel_angle * rng_mm * float(np.median(dn)) / max(
-                float(np.median(cos)), 0.25)
-        else:
-            footprint = 0.0
-        image = surf.texture.prefiltered(footprint)
-        texel = np.float32(surf.texture.texel_mm)
-        map_x = col_mm / texel - np.float32(0.5)
-        map_y = row_mm / texel - np.float32(0.5)
-        np.nan_to_num(map_x, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
-        np.nan_to_num(map_y, copy=False, nan=-1.0, posinf=-1.0, neginf=-1.0)
-        albedo = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        rad = albedo * _shade(*normal, light, scene.ambient)
+        footprints[surf.label_id] = _footprint(rays, t, dx, dy, dz, normal)
+        rad = _radiance(surf, col_mm, row_mm, normal, footprints[surf.label_id], light,
+                        scene.ambient)
         radiance[box][closer] = rad[closer]
+    if shade:
+        _antialias_silhouettes(radiance, depth, labels, surfaces, rays, footprints, light,
+                               scene.ambient)
     return radiance, depth, labels
+
+
+def _antialias_silhouettes(radiance: np.ndarray, depth: np.ndarray, labels: np.ndarray,
+                           surfaces: list[Surface], rays: Rays, footprints: dict[int, float],
+                           light: np.ndarray, ambient: float) -> None:
+    """Silhouette pixels: radiance = mean of 2×2 sub-pixel samples, depth = their light-weighted
+    depth (the plain mean of the hits where they are all black)."""
+    rows, cols = _silhouette_pixels(labels)
+    if rows.size == 0:
+        return
+    h, w = labels.shape
+    total = np.zeros(rows.size, np.float32)
+    weighted_depth = np.zeros(rows.size, np.float64)
+    depth_sum = np.zeros(rows.size, np.float64)
+    hits = np.zeros(rows.size, np.int32)
+    for ox, oy in _EDGE_SAMPLES:
+        # sub-pixel ray directions by bilinear interpolation (the ray field is smooth)
+        coords = [np.clip(rows + oy, 0, h - 1), np.clip(cols + ox, 0, w - 1)]
+        dx, dy, dz = (map_coordinates(comp, coords, order=1, mode="nearest")
+                      .astype(np.float32) for comp in (rays.dx, rays.dy, rays.dz))
+        best = np.full(rows.size, np.inf, np.float32)
+        sample = np.zeros(rows.size, np.float32)
+        for surf in surfaces:
+            if surf.label_id not in footprints:
+                continue
+            t, col_mm, row_mm, normal = _intersect(surf, rays.origin, dx, dy, dz)
+            closer = t < best
+            if not closer.any():
+                continue
+            best[closer] = t[closer]
+            sel = [np.broadcast_to(nk, dx.shape)[closer] for nk in normal]
+            sample[closer] = _radiance(surf, col_mm[closer], row_mm[closer], sel,
+                                       footprints[surf.label_id], light, ambient, sparse=True)
+        total += sample
+        hit = np.isfinite(best)
+        weighted_depth[hit] += sample[hit] * best[hit]
+        depth_sum[hit] += best[hit]
+        hits += hit
+    radiance[rows, cols] = total / np.float32(len(_EDGE_SAMPLES))
+    seen = hits > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lit_depth = np.where(total > 0, weighted_depth / total, depth_sum / np.maximum(hits, 1))
+    depth[rows[seen], cols[seen]] = lit_depth[seen].astype(np.float32)
