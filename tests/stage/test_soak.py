@@ -2,7 +2,7 @@
 
 Every move must arrive and be reported correctly: the returned position, the simulator's own
 truth (where the stage really is) and the target agree within the driver's tolerance. The
-simulator runs 1 000 times faster than real time; the whole soak takes about 10 s here.
+simulator runs 1 000 times faster than real time; the whole soak takes about 8 s here.
 """
 
 from __future__ import annotations
