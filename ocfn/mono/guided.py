@@ -39,7 +39,7 @@ class GuidedPrior:
     needs_stereo = True
 
     def __init__(
-        self, *, smoothness: float = 10.0, sigma_color: float = 4.0, scale: float = 1.0
+        self, *, smoothness: float = 10.0, sigma_color: float = 4.0, scale: float = 0.5
     ) -> None:
         if not smoothness > 0:
             raise ValueError(f"smoothness must be > 0, got {smoothness}")

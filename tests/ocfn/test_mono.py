@@ -141,6 +141,21 @@ def test_wrong_output_shape(tmp_path):
         prior.predict(np.zeros((20, 20), np.uint8))
 
 
+def test_non_finite_model_output(tmp_path):
+    x = helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, "H", "W"])
+    y = helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, "H", "W"])
+    axes = helper.make_tensor("axes", TensorProto.INT64, [1], [1])
+    nodes = [
+        helper.make_node("Sub", ["image", "image"], ["zero"]),
+        helper.make_node("ReduceMean", ["zero", "axes"], ["mean"], keepdims=0),
+        helper.make_node("Log", ["mean"], ["depth"]),  # log(0) = -inf everywhere
+    ]
+    graph = helper.make_graph(nodes, "log0", [x], [y], initializer=[axes])
+    prior = OnnxPrior(_save(graph, tmp_path / "log0.onnx"))
+    with pytest.raises(ModelError, match="log0.onnx returned NaN or inf"):
+        prior.predict(np.zeros((20, 20), np.uint8))
+
+
 def test_unknown_spec():
     with pytest.raises(ModelError, match="unknown mono prior 'midas'"):
         load_mono("midas")
