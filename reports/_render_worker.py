@@ -26,13 +26,9 @@ def _render(jobs: dict) -> int:
     width, height = int(jobs["width"]), int(jobs["height"])
     renderer = rendering.OffscreenRenderer(width, height)
     renderer.scene.set_background([1.0, 1.0, 1.0, 1.0])
-    renderer.scene.scene.set_sun_light([-0.3, -0.5, -0.8], [1.0, 1.0, 1.0], 90000)
-    renderer.scene.scene.enable_sun_light(True)
-    renderer.scene.scene.enable_indirect_light(True)
-    renderer.scene.scene.set_indirect_light_intensity(45000)
     material = rendering.MaterialRecord()
     material.shader = "defaultLit"
-    material.base_roughness = 0.8
+    material.base_roughness = 0.9
     for job in jobs["jobs"]:
         if "mesh" in job:
             mesh = o3d.io.read_triangle_mesh(job["mesh"])
@@ -55,7 +51,7 @@ def _render(jobs: dict) -> int:
         view = np.asarray(job.get("view", [0.0, -1.0, 1.2]), dtype=float)
         view /= np.linalg.norm(view)
         fov = float(job.get("fov_deg", 30.0))
-        distance = radius / np.sin(np.radians(fov) / 2.0) * 1.02
+        distance = 0.8 * radius / np.sin(np.radians(fov) / 2.0)  # fills most of the frame
         eye = center + view * distance
         renderer.setup_camera(fov, center, eye, job.get("up", [0.0, 1.0, 0.0]))
         image = np.asarray(renderer.render_to_image())

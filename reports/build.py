@@ -51,6 +51,8 @@ def _measured_text(criterion: dict) -> str:
     unit = criterion.get("unit") or ""
     unit = "" if unit == "1" else f" {unit}"
     u = criterion.get("uncertainty")
+    if criterion.get("measured") is None:
+        return str(criterion.get("note") or "not measured")
     text = fmt(criterion.get("measured"))
     return f"{text} ± {fmt(u)}{unit}" if u is not None else f"{text}{unit}"
 
@@ -85,7 +87,7 @@ def _first_page(run: RunFolder, operator: str, outcome: RenderOutcome) -> list:
         ["camera", ", ".join(f"{k} {v}" for k, v in camera.items()) or "-"],
         ["stage", f"{stage.get('model', '-')}, serial {stage.get('serial', '-')}, firmware "
                   f"{stage.get('firmware', '-')}, actuator {stage.get('actuator', '-')}, "
-                  f"url {stage.get('url', '-')}"],
+                  f"url {stage.get('url', '-')}" if stage else "none (no stage in this run)"],
         ["calibration", f"{calib.get('file', 'calibration.json')}, sha256 "
                         f"{calib.get('sha256', '-')}, created {created or '-'}"],
         ["software version", f"OCFN Inspect {m.get('software_version', '-')} (run); report "
@@ -154,10 +156,15 @@ def _cards(run: RunFolder, assets: Assets, figure_dir: Path) -> list:
         rows.append([c.get("label"), fmt(c.get("nominal_mm")), fmt(c.get("measured_mm")),
                      fmt(c.get("u_mm"), 3), fmt(c.get("error_mm"), 4), fmt(c.get("error_pct"), 4),
                      fmt(c.get("tolerance_pct")), fmt(c.get("flatness_um"), 4), c.get("status")])
-    drawing = vector.card_error_drawing(cards)
-    vector.save_drawing(drawing, figure_dir / "card_errors")
     story: list = [PageBreak(), paragraph("Card depths", "h1"),
-                   grid_table(rows, status_column=8, font_size=7.5), Spacer(1, 3 * mm), drawing]
+                   grid_table(rows, status_column=8, font_size=7.5)]
+    for c in cards:
+        if c.get("note"):
+            story.append(paragraph(f"Card {c.get('label')}: {c['note']}.", "note"))
+    if any(c.get("error_pct") is not None for c in cards):
+        drawing = vector.card_error_drawing(cards)
+        vector.save_drawing(drawing, figure_dir / "card_errors")
+        story += [Spacer(1, 3 * mm), drawing]
     if assets.cards_png is not None:
         story += [paragraph("Cards on the rectified left view (masks outlined, green = PASS, "
                             "red = FAIL)", "h2"),
@@ -204,7 +211,7 @@ def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
     return story
 
 
-def _comparison(assets: Assets, outcome: RenderOutcome) -> list:
+def _comparison(assets: Assets, outcome: RenderOutcome, truth_comparison: Any) -> list:
     comp = assets.comparison
     if comp is None:
         return []
@@ -222,9 +229,29 @@ def _comparison(assets: Assets, outcome: RenderOutcome) -> list:
     story: list = [PageBreak(), paragraph("Depth comparison", "h1"), paragraph(text),
                    Table(images, colWidths=[width] * len(panels)),
                    vector.depth_colorbar(low_mm=comp.low_mm, high_mm=comp.high_mm)]
+    story += _truth_table(truth_comparison)
     if not outcome.ok:
         story.append(paragraph(f"3D surface unavailable ({outcome.reason}).", "note"))
     return story
+
+
+def _truth_table(comparison: Any) -> list:
+    """The analysis's comparison with ground truth (virtual rig), when it has one."""
+    if not isinstance(comparison, dict) or not comparison:
+        return []
+    rows: list[list[Any]] = [["depth map", "coverage (%)", "RMSE (mm)", "mean error (mm)",
+                              "median |error| (mm)", "pixels"]]
+    for name, values in comparison.items():
+        if not isinstance(values, dict):
+            continue
+        coverage = values.get("coverage")
+        rows.append([name, fmt(None if coverage is None else 100.0 * coverage, 4),
+                     fmt(values.get("rmse_mm"), 4), fmt(values.get("mean_error_mm"), 4),
+                     fmt(values.get("median_abs_error_mm"), 4), fmt(values.get("n_px"))])
+    if len(rows) == 1:
+        return []
+    return [paragraph("Against the ground truth (analysis.json, virtual rig)", "h2"),
+            grid_table(rows)]
 
 
 def _appendix(run: RunFolder, assets: Assets, outcome: RenderOutcome) -> list:
@@ -238,16 +265,25 @@ def _appendix(run: RunFolder, assets: Assets, outcome: RenderOutcome) -> list:
                    Preformatted(run.recipe_text or "(recipe.toml missing)", STYLES["code"]),
                    paragraph("Appendix B: configuration", "h1"),
                    paragraph("Run manifest (without the step journal)", "h2"),
-                   Preformatted(json.dumps(manifest, indent=2, default=str), STYLES["code"])]
+                   Preformatted(_compact_json(manifest), STYLES["code"])]
     if run.calibration is not None:
         story += [paragraph("Calibration", "h2"),
-                  Preformatted(json.dumps(run.calibration, indent=1, default=str)[:6000],
-                               STYLES["code"])]
+                  Preformatted(_compact_json(run.calibration), STYLES["code"])]
     story += [paragraph("Report environment", "h2"), paragraph(environment, "small"),
               paragraph(f"Files written: {len(assets.clouds)} step point clouds and "
                         f"{len(assets.planes)} deviation clouds in clouds/, figures in figures/. "
                         f"3D rendering: {'ok' if outcome.ok else outcome.reason}.", "small")]
     return story
+
+
+def _compact_json(data: Any, indent: int = 0) -> str:
+    """JSON with one key per line but lists (matrices, ROIs) kept on one line each."""
+    pad = "  " * indent
+    if isinstance(data, dict) and data:
+        items = [f'{pad}  {json.dumps(str(k))}: {_compact_json(v, indent + 1).lstrip()}'
+                 for k, v in data.items()]
+        return pad + "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    return pad + json.dumps(data, default=str)
 
 
 def _dist(name: str) -> str:
@@ -294,7 +330,7 @@ def build_report(run_dir: str | Path, *, operator: str | None = None,
     story += _sweep(run, run.path / "figures")
     story += _cards(run, assets, run.path / "figures")
     story += _deviation(assets, outcome)
-    story += _comparison(assets, outcome)
+    story += _comparison(assets, outcome, run.analysis.get("truth_comparison"))
     story += _appendix(run, assets, outcome)
     return _write_pdf(target, story, run_id=run.run_id, title=TITLE)
 

@@ -188,7 +188,13 @@ def residuals_drawing(steps: list[dict], fit: dict, *, width: float = 480,
 
 
 def card_error_drawing(cards: list[dict], *, width: float = 480, height: float = 170) -> Drawing:
-    """Depth error (%) of each card against its nominal depth (mm), with the tolerance band."""
+    """Depth error (%) of each card against its nominal depth (mm), with the tolerance band.
+
+    Cards without a measured error (not found) are left out; ``cards`` must hold at least one.
+    """
+    cards = [c for c in cards if c.get("error_pct") is not None and c.get("nominal_mm")]
+    if not cards:
+        raise ValueError("no card has a measured depth error")
     nominal = np.array([float(c["nominal_mm"]) for c in cards])
     error = np.array([float(c["error_pct"]) for c in cards])
     u = [100.0 * float(c["u_mm"]) / float(c["nominal_mm"]) if c.get("u_mm") is not None

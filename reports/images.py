@@ -100,6 +100,8 @@ def draw_regions(grey: np.ndarray, regions: list[dict[str, Any]], *,
     factor = base.shape[0] / grey.shape[0]
     thickness = max(2, int(round(base.shape[0] / 300)))
     for region in regions:
+        if region.get("bbox_px") is None:  # e.g. a card the analysis did not find
+            continue
         color = (40, 170, 60) if region.get("status") == "PASS" else (220, 40, 40)
         label = str(region.get("label", ""))
         mask = (masks or {}).get(label)

@@ -156,7 +156,8 @@ def _run_child(batch: list[RenderJob], tmp: Path, width: int, height: int,
                 lines.put(line)
             lines.put(None)
 
-        threading.Thread(target=pump, daemon=True).start()
+        reader = threading.Thread(target=pump, daemon=True)
+        reader.start()
         problem: str | None = None
         while True:
             wait = min(PER_IMAGE_S, deadline - time.perf_counter())
@@ -171,6 +172,8 @@ def _run_child(batch: list[RenderJob], tmp: Path, width: int, height: int,
             if line.startswith("rendered "):
                 done.add(Path(line[len("rendered "):].strip()))
         code = child.wait()
+        reader.join(timeout=5.0)
+        child.stdout.close()
         if problem is None and code != 0:
             errors.seek(0)
             text = [t.strip() for t in errors.read().splitlines() if t.strip()]

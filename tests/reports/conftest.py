@@ -1,0 +1,64 @@
+"""Fixtures for the report tests: synthetic run folders (see ``runfolder.py``) and their PDFs.
+
+Building a report with 3D views costs a few seconds per image (Open3D renders on the CPU), so
+each run folder is built once per session; tests that change a folder work on a copy.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import runfolder  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def sweep_run(tmp_path_factory) -> Path:
+    """A 6-step sweep folder with its report built (3D views on)."""
+    from reports import build_report
+
+    root = tmp_path_factory.mktemp("sweep")
+    run = runfolder.make_sweep_run(root, n_steps=6)
+    build_report(run)
+    return run
+
+
+@pytest.fixture(scope="session")
+def card_run(tmp_path_factory) -> Path:
+    """A card folder (six cards, card 9 too far: FAIL) with its report built.
+
+    Its 3D views are off (the sweep covers them; each costs a CPU render of a few seconds).
+    """
+    from reports import build_report
+
+    root = tmp_path_factory.mktemp("cards")
+    run = runfolder.make_card_run(root, fail_card="9")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("OCFN_REPORT_3D", "0")
+        build_report(run, operator="Q. Engineer")
+    return run
+
+
+@pytest.fixture
+def fresh_sweep(tmp_path) -> Path:
+    """A small sweep folder without a report (3 steps), for tests that break or change it."""
+    return runfolder.make_sweep_run(tmp_path, n_steps=3, size=(96, 72))
+
+
+@pytest.fixture
+def no_3d(monkeypatch) -> None:
+    """Switch the Open3D views off for one test (the fallback path)."""
+    monkeypatch.setenv("OCFN_REPORT_3D", "0")
+
+
+def copy_run(run: Path, destination: Path) -> Path:
+    """Copy a run folder without its report outputs."""
+    target = destination / run.name
+    shutil.copytree(run, target, ignore=shutil.ignore_patterns("report.pdf", "figures",
+                                                               "clouds"))
+    return target
