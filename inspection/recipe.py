@@ -114,6 +114,7 @@ class GridSpec:
     cols: int = 4
     margin: float = 0.1
     robust: bool = True
+    trim_sigma: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -144,6 +145,11 @@ class CardSpec:
     robust: bool = True
     min_area_px: int = 2000
     measure_on: str = "fused"
+    trim_sigma: float = 3.0
+    segment: str = "layers"
+    segment_factor: int = 4
+    segment_tolerance_mm: float = 2.0
+    match_window_mm: float = 4.0
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,7 @@ class ShotSpec:
     regions: tuple[NamedRegion, ...] = ()
     robust: bool = True
     measure_on: str = "fused"
+    trim_sigma: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -489,7 +496,8 @@ def _sweep(check: _Checker, data: dict) -> SweepSpec | None:
         check.problem("sweep.step_um", f"{step:g} um is below the stage's 0.2 um minimum "
                                        f"increment")
     regions = check.table(table, "regions", "sweep")
-    check.unknown(regions, "sweep.regions", ("box_px", "rows", "cols", "margin", "robust"))
+    check.unknown(regions, "sweep.regions", ("box_px", "rows", "cols", "margin", "robust",
+                                             "trim_sigma"))
     box = None
     if "box_px" in regions and regions["box_px"] != "auto":
         box = check.box(regions["box_px"], "sweep.regions.box_px")
@@ -499,6 +507,7 @@ def _sweep(check: _Checker, data: dict) -> SweepSpec | None:
         cols=check.integer(regions, "cols", "sweep.regions", 4, lo=1, hi=64),
         margin=check.number(regions, "margin", "sweep.regions", 0.1, lo=0.0, hi=0.45),
         robust=check.boolean(regions, "robust", "sweep.regions", True),
+        trim_sigma=check.number(regions, "trim_sigma", "sweep.regions", 0.0, lo=0.0, hi=100.0),
     )
     if grid.rows * grid.cols < 2:
         check.problem("sweep.regions", "needs at least 2 regions (rows x cols) for a t-test")
@@ -512,7 +521,9 @@ def _sweep(check: _Checker, data: dict) -> SweepSpec | None:
 def _cards(check: _Checker, data: dict) -> CardSpec | None:
     table = check.table(data, "cards", "", required=True)
     check.unknown(table, "cards", ("nominal_mm", "tolerance_pct", "frames", "regions", "robust",
-                                   "min_area_px", "measure_on"))
+                                   "min_area_px", "measure_on", "trim_sigma", "segment",
+                                   "segment_factor",
+                                   "segment_tolerance_mm", "match_window_mm"))
     nominal = table.get("nominal_mm")
     pairs: list[tuple[str, float]] = []
     if not isinstance(nominal, dict) or not nominal:
@@ -533,16 +544,26 @@ def _cards(check: _Checker, data: dict) -> CardSpec | None:
     return CardSpec(nominal_mm=tuple(pairs), tolerance_pct=tolerance, frames=frames,
                     regions=regions, robust=check.boolean(table, "robust", "cards", True),
                     min_area_px=check.integer(table, "min_area_px", "cards", 2000, lo=1),
-                    measure_on=_measure_on(check, table, "cards"))
+                    measure_on=_measure_on(check, table, "cards"),
+                    trim_sigma=check.number(table, "trim_sigma", "cards", 3.0, lo=0.0, hi=100.0),
+                    segment=check.string(table, "segment", "cards", "layers",
+                                         choices=("layers", "planes")) or "layers",
+                    segment_factor=check.integer(table, "segment_factor", "cards", 4, lo=1,
+                                                 hi=32),
+                    segment_tolerance_mm=check.number(table, "segment_tolerance_mm", "cards",
+                                                      2.0, lo=0.0, lo_open=True),
+                    match_window_mm=check.number(table, "match_window_mm", "cards", 4.0,
+                                                 lo=0.0, lo_open=True))
 
 
 def _shot(check: _Checker, data: dict) -> ShotSpec:
     table = check.table(data, "shot", "")
-    check.unknown(table, "shot", ("frames", "regions", "robust", "measure_on"))
+    check.unknown(table, "shot", ("frames", "regions", "robust", "measure_on", "trim_sigma"))
     return ShotSpec(frames=check.integer(table, "frames", "shot", 1, lo=1, hi=1000),
                     regions=check.regions(table, "regions", "shot"),
                     robust=check.boolean(table, "robust", "shot", True),
-                    measure_on=_measure_on(check, table, "shot"))
+                    measure_on=_measure_on(check, table, "shot"),
+                    trim_sigma=check.number(table, "trim_sigma", "shot", 3.0, lo=0.0, hi=100.0))
 
 
 def _measure_on(check: _Checker, table: dict, where: str) -> str:

@@ -134,12 +134,13 @@ class Runner:
                 box, how = target_box(maps[0], protocol.regions, P1=first.P1)
                 store.manifest["target"] = {"box_px": list(box), "source": how}
             regions = grid_regions(box, protocol.regions)
-            robust = protocol.regions.robust
-        else:
-            regions = shot_regions(maps[0], protocol, P1=first.P1, truth=truth)
-            robust = protocol.robust
-        rows = fit_regions(maps, regions, P1=first.P1, robust=robust, truth_depth=truth_depth,
-                           truth_labels=_truth_field(truth, "labels"))
+            robust, trim = protocol.regions.robust, protocol.regions.trim_sigma
+        else:  # planes are found on the dense fused depth, whatever they are measured on
+            regions = shot_regions(first.depth, protocol, P1=first.P1, truth=truth)
+            robust, trim = protocol.robust, protocol.trim_sigma
+        rows = fit_regions(maps, regions, P1=first.P1, robust=robust, trim_sigma=trim,
+                           truth_depth=truth_depth, truth_labels=_truth_field(truth, "labels"),
+                           truth_names=_truth_field(truth, "label_names"))
         for row in rows:
             if row.get("mask_array") is not None:
                 row["mask"] = store.write_mask(step, row["region"], row.pop("mask_array"))

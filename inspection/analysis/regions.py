@@ -12,9 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from inspection.analysis.stats import match_planes
+from inspection.analysis.fitting import find_layers, find_planes, trimmed_plane_fit
 from inspection.errors import RunError
 from inspection.recipe import CardSpec, GridSpec, ShotSpec
+
+#: pixels whose depth errors move together (the fusion's 9 x 9 Gaussian, eq. 7): the standard
+#: error of a plane's depth counts n_px / CORRELATED_PX independent samples, not n_px
+CORRELATED_PX = 81
 
 
 def target_box(depth: np.ndarray, grid: GridSpec, *, P1: np.ndarray) -> tuple[tuple, str]:
@@ -49,43 +53,53 @@ def shot_regions(depth: np.ndarray, protocol: CardSpec | ShotSpec, *, P1: np.nda
                  truth: Any = None) -> list[dict[str, Any]]:
     """The regions of a card or single-shot step: the recipe's boxes or the planes found.
 
-    For cards, found planes are matched one to one to the nominal depths (least total
-    difference, within 5 %); a card with no plane gets a region without a box (no fit).
+    Card planes are found as depth layers (:func:`~inspection.analysis.fitting.find_layers`,
+    ``segment = "layers"``) or by :func:`~inspection.analysis.fitting.find_planes`
+    (``"planes"``, also used for single shots). For cards, each plane
+    goes to the nominal depth nearest to it when that is within ``match_window_mm`` (less than
+    half the spacing of the cards); the fragments of a card (an occluded card shows an L-shaped
+    strip, often split in two) are united. A card with no plane gets a region without a mask
+    (reported as not found). ``truth`` is never used to find or match anything.
     """
     if isinstance(protocol, CardSpec):
         nominal = dict(protocol.nominal_mm)
         if protocol.regions:
             return [{"name": f"card-{r.name}", "box": r.box_px, "label": r.name,
                      "nominal_mm": nominal[r.name]} for r in protocol.regions]
-        planes = _segment(depth, P1, protocol.min_area_px)
-        found = [float(_get(_get(p, "fit"), "center_depth_mm")) for p in planes]
+        if protocol.segment == "layers":
+            planes = find_layers(depth, min_area_px=protocol.min_area_px)
+        else:
+            planes = find_planes(depth, P1=P1, factor=protocol.segment_factor,
+                                 tolerance_mm=protocol.segment_tolerance_mm,
+                                 min_area_px=protocol.min_area_px)
         labels = [label for label, _ in protocol.nominal_mm]
-        match = match_planes([nominal[label] for label in labels], found)
+        depths = np.array([nominal[label] for label in labels])
+        masks: dict[str, np.ndarray] = {}
+        for plane in planes:
+            k = int(np.argmin(np.abs(depths - plane["depth_mm"])))
+            if abs(depths[k] - plane["depth_mm"]) <= protocol.match_window_mm:
+                label = labels[k]
+                masks[label] = masks[label] | plane["mask"] if label in masks else plane["mask"]
         out = []
-        for label, index in zip(labels, match, strict=True):
+        for label in labels:
             region = {"name": f"card-{label}", "label": label, "nominal_mm": nominal[label]}
-            if index is not None:
-                region["mask"] = np.asarray(_get(planes[index], "mask"), dtype=bool)
+            if label in masks:
+                region["mask"] = masks[label]
                 region["save_mask"] = True
             out.append(region)
         return out
     if protocol.regions:
         return [{"name": r.name, "box": r.box_px} for r in protocol.regions]
-    planes = _segment(depth, P1, 2000)
-    return [{"name": f"plane-{i}", "mask": np.asarray(_get(p, "mask"), dtype=bool),
-             "save_mask": True} for i, p in enumerate(planes)]
-
-
-def _segment(depth: np.ndarray, P1: np.ndarray, min_area_px: int) -> list[Any]:
-    from ocfn.measure import segment_planes
-
-    planes = segment_planes(depth, P1=P1, min_px=max(int(min_area_px), 3))
-    return [p for p in planes if int(np.count_nonzero(_get(p, "mask"))) >= min_area_px]
+    planes = find_planes(depth, P1=P1)
+    return [{"name": f"plane-{i}", "mask": p["mask"], "save_mask": True}
+            for i, p in enumerate(planes)]
 
 
 def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np.ndarray,
-                robust: bool = True, truth_depth: np.ndarray | None = None,
-                truth_labels: np.ndarray | None = None) -> list[dict[str, Any]]:
+                robust: bool = True, trim_sigma: float = 0.0,
+                truth_depth: np.ndarray | None = None,
+                truth_labels: np.ndarray | None = None,
+                truth_names: dict[int, str] | None = None) -> list[dict[str, Any]]:
     """Fit a plane to each region on each frame's depth map; one row per region.
 
     Parameters
@@ -98,9 +112,13 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
         The rectified left camera's projection (back-projects pixels for the plane fit).
     robust : bool
         Robust plane fits (outliers down-weighted).
+    trim_sigma : float
+        Trim the fit to the pixels within ``trim_sigma`` robust sigmas of the plane
+        (:func:`~inspection.analysis.fitting.trimmed_plane_fit`); 0: no trimming.
     truth_depth, truth_labels : ndarray, shape (H, W), optional
-        The virtual rig's ground truth: each region's true plane depth is fitted the same way
-        (restricted to the region's majority object when labels are given).
+        The virtual rig's ground truth: each region's true plane depth is fitted the same way,
+        restricted to the object named by the region's ``label`` (``truth_names`` maps label
+        ids to names) or else to the region's majority object.
 
     Returns
     -------
@@ -109,7 +127,7 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
         ``tilt_x_deg``, ``tilt_y_deg``, ``rms_um``, ``ptv_um``, ``n_px``, ``sem_mm`` and, where
         known, ``truth_depth_mm``, ``label``, ``nominal_mm``, ``mask_array``.
     """
-    from ocfn.measure import fit_plane
+    from ocfn.measure import region_mask
 
     rows = []
     for region in regions:
@@ -128,7 +146,7 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 row["mask_array"] = where
         else:
             row["bbox_px"] = [int(v) for v in where]
-        fits = [_fit(fit_plane, depth, where, P1, robust) for depth in maps]
+        fits = [_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
         good = [f for f in fits if f is not None]
         if not good:
             row.update(_empty_fit())
@@ -144,24 +162,28 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 "ptv_um": float(np.mean([f.ptv_um for f in good])),
                 "n_px": int(np.mean([f.n_px for f in good])),
                 "sem_mm": float(np.mean([f.rms_um for f in good]) / 1000.0
-                                / np.sqrt(max(np.mean([f.n_px for f in good]), 1.0))),
+                                / np.sqrt(max(np.mean([f.n_px for f in good])
+                                              / CORRELATED_PX, 1.0))),
             })
         if truth_depth is not None:
             truth_where = where
-            if truth_labels is not None and isinstance(where, np.ndarray):
+            named = [i for i, n in (truth_names or {}).items() if n == region.get("label")]
+            if truth_labels is not None and named:  # the object the region is meant to be
+                truth_where = region_mask(truth_labels.shape, where) & np.isin(truth_labels,
+                                                                               named)
+            elif truth_labels is not None and isinstance(where, np.ndarray):
                 truth_where = _majority(where, truth_labels)
-            fit = _fit(fit_plane, np.asarray(truth_depth, dtype=np.float32), truth_where, P1,
-                       False)
+            fit = _fit(np.asarray(truth_depth, dtype=np.float32), truth_where, P1, False, 0.0)
             row["truth_depth_mm"] = float(fit.center_depth_mm) if fit is not None else None
         rows.append(row)
     return rows
 
 
-def _fit(fit_plane, depth, where, P1, robust):
+def _fit(depth, where, P1, robust, trim_sigma):
     from ocfn.errors import OcfnError
 
     try:
-        return fit_plane(depth, where, P1=P1, robust=robust)
+        return trimmed_plane_fit(depth, where, P1=P1, robust=robust, trim_sigma=trim_sigma)
     except (OcfnError, ValueError):
         return None
 
