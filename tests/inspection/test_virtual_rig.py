@@ -309,3 +309,35 @@ def test_scene_files_by_path(tmp_path):
         load_scene(tmp_path / "bad.toml")
     with pytest.raises(CameraError, match="pose 99 out of range"):
         VirtualRig("calibration-board", pose=99)
+
+
+def test_rendered_disparity_is_unbiased():
+    # the resolution test needs 0.01 px: features tracked from the rectified left to the
+    # rectified right view of a noise-free frame shift by fx·B/Z of the true depth
+    import cv2
+
+    from ocfn.calibration import split_views
+    from ocfn.rectify import Rectifier
+
+    rig = VirtualRig("resolution-target")
+    irradiance, truth, _ = rig.render()
+    rect = Rectifier(rig.calibration)
+    left, right = rect.rectify(*split_views(irradiance, rig.calibration))
+    scale = 255.0 / max(float(left.max()), float(right.max()))
+    l8, r8 = (np.clip(v * scale, 0, 255).astype(np.uint8) for v in (left, right))
+    fx, baseline = rect.P1[0, 0], -rect.P2[0, 3] / rect.P2[0, 0]
+    pts = cv2.goodFeaturesToTrack(l8[200:1000, 200:1000], 300, 0.01, 20).astype(np.float32)
+    pts += np.float32(200)
+    guess = pts.copy()
+    guess[:, 0, 0] -= fx * baseline / 212.5
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-6)
+    found, status, _ = cv2.calcOpticalFlowPyrLK(l8, r8, pts, guess, winSize=(31, 31), maxLevel=0,
+                                                flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+                                                criteria=criteria)
+    ok = status.ravel() == 1
+    shift = (pts - found).reshape(-1, 2)[ok]
+    at = np.rint(pts.reshape(-1, 2)[ok]).astype(int)
+    expected = fx * baseline / truth.depth_mm[at[:, 1], at[:, 0]]
+    assert ok.sum() > 200
+    assert abs(np.median(shift[:, 0] - expected)) < 0.01
+    assert abs(np.median(shift[:, 1])) < 0.01  # rectified: no vertical disparity
