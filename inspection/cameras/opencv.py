@@ -20,6 +20,9 @@ class OpenCVCamera(CameraBase):
     exposure_ms, gain : float, optional
         Applied with ``CAP_PROP_EXPOSURE`` / ``CAP_PROP_GAIN`` where the device supports them;
         what the device reports back is recorded in the metadata (``None`` if it cannot tell).
+        OpenCV hands the exposure value to the driver unconverted and its unit is the
+        backend's (V4L2: steps of 100 µs, DirectShow: log2 seconds), so ``exposure_ms`` is
+        converted for V4L2 (× 10) and passed as is elsewhere; check the recorded value.
     average : int
         Number of consecutive frames averaged into one capture (reduces noise by √N).
     bit_depth : int
@@ -61,7 +64,11 @@ class OpenCVCamera(CameraBase):
         if self.bit_depth == 16:
             cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
         if self._requested["exposure_ms"] is not None:
-            cap.set(cv2.CAP_PROP_EXPOSURE, float(self._requested["exposure_ms"]))
+            value = float(self._requested["exposure_ms"])
+            if cap.getBackendName() == "V4L2":
+                cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2 "manual" mode
+                value *= 10.0  # V4L2 exposure_time_absolute counts 100 µs steps
+            cap.set(cv2.CAP_PROP_EXPOSURE, value)
         if self._requested["gain"] is not None:
             cap.set(cv2.CAP_PROP_GAIN, float(self._requested["gain"]))
         self._cap = cap
@@ -109,7 +116,7 @@ class OpenCVCamera(CameraBase):
             frame = np.rint(acc / self.average).astype(first.dtype)
         self.frame_count += 1
         meta = {
-            "exposure_ms": _reported(self._cap.get(cv2.CAP_PROP_EXPOSURE),
+            "exposure_ms": _reported(self._cap.get(cv2.CAP_PROP_EXPOSURE) / self._exposure_unit(),
                                      self._requested["exposure_ms"]),
             "gain": _reported(self._cap.get(cv2.CAP_PROP_GAIN), self._requested["gain"]),
             "timestamp_utc": stamp,
@@ -117,6 +124,10 @@ class OpenCVCamera(CameraBase):
             "averaged_frames": self.average,
         }
         return Capture(frame, meta)
+
+    def _exposure_unit(self) -> float:
+        """Driver exposure units per ms (10 on V4L2, else 1: passed as is)."""
+        return 10.0 if self._cap.getBackendName() == "V4L2" else 1.0
 
     def identity(self) -> dict[str, Any]:
         return {"type": "opencv", "device": self.device, "average": self.average,
