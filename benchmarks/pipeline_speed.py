@@ -120,8 +120,12 @@ def render_frame(seed: int = 1):
     return np.clip(np.round(frame), 0, 4095).astype(np.uint16), truth
 
 
-def fuse_griddata(relative: np.ndarray, stereo: np.ndarray) -> np.ndarray:
-    """Straightforward eq. 3–8: griddata-linear Interp everywhere, nearest outside the hull."""
+def fuse_griddata(relative: np.ndarray, stereo: np.ndarray, *, shuffle: int | None = None):
+    """Straightforward eq. 3–8: griddata-linear Interp everywhere, nearest outside the hull.
+
+    ``shuffle``: seed of a permutation of the input points. The Delaunay triangulation of a
+    pixel grid is not unique (four pixels are cocircular), so the order changes the result.
+    """
     valid = np.isfinite(stereo)
     x, y = relative[valid].astype(np.float64), stereo[valid].astype(np.float64)
     a = np.sum((x - x.mean()) * (y - y.mean())) / np.sum((x - x.mean()) ** 2)  # eq. 3
@@ -130,11 +134,15 @@ def fuse_griddata(relative: np.ndarray, stereo: np.ndarray) -> np.ndarray:
     certainty = confidence_map(stereo, scaled)  # eq. 6
     weight = cv2.GaussianBlur(certainty, (9, 9), 0)  # eq. 7
     points = np.argwhere(valid)
+    values = stereo[valid]
+    if shuffle is not None:
+        order = np.random.default_rng(shuffle).permutation(values.size)
+        points, values = points[order], values[order]
     every = np.argwhere(np.ones_like(valid))
-    interp = griddata(points, stereo[valid], every, method="linear").reshape(stereo.shape)
+    interp = griddata(points, values, every, method="linear").reshape(stereo.shape)
     outside = np.isnan(interp)
     if outside.any():
-        interp[outside] = griddata(points, stereo[valid], np.argwhere(outside), method="nearest")
+        interp[outside] = griddata(points, values, np.argwhere(outside), method="nearest")
     return weight * scaled + (1.0 - weight) * interp  # eq. 8
 
 
@@ -152,6 +160,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="runs per configuration (best kept)")
     parser.add_argument("--skip-griddata", action="store_true", help="skip the 15 s reference")
+    parser.add_argument(
+        "--skip-shuffled", action="store_true", help="skip the griddata rerun on shuffled points"
+    )
     args = parser.parse_args()
 
     print(f"rendering a {SIZE}x{SIZE} px per view scene ...", flush=True)
@@ -230,6 +241,22 @@ def main() -> None:
     print(
         f"speed-up {slow_s / min(fast_times):.0f}x; agreement: max |diff| "
         f"{np.abs(difference).max():.4f} mm, RMS {np.sqrt(np.mean(difference**2)):.5f} mm"
+    )
+    if args.skip_shuffled:
+        return
+    print("the same griddata implementation on the same points in another order ...", flush=True)
+    again = fuse_griddata(relative, stereo, shuffle=0)
+    self_difference = again - slow
+    print(
+        f"griddata vs griddata (shuffled points): max |diff| "
+        f"{np.abs(self_difference).max():.4f} mm, RMS "
+        f"{np.sqrt(np.mean(self_difference**2)):.5f} mm  (the reference's own spread)"
+    )
+    stable = np.abs(self_difference) <= 0.01
+    print(
+        f"where both griddata runs agree within 0.01 mm ({100 * stable.mean():.2f} % of the "
+        f"pixels): ocfn vs griddata max |diff| {np.abs(difference[stable]).max():.4f} mm, "
+        f"RMS {np.sqrt(np.mean(difference[stable] ** 2)):.5f} mm"
     )
 
 

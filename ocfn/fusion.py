@@ -172,10 +172,13 @@ def fit_scale(
     n = int(np.count_nonzero(valid))
     if n == 0:
         raise NoStereoMatchesError("no stereo pixel to fit the monocular scale to (N = 0)")
-    if robust and n > _ROBUST_MAX_POINTS:  # an even, deterministic subsample of the points
-        chosen = np.flatnonzero(valid)[:: int(np.ceil(n / _ROBUST_MAX_POINTS))]
-        x = relative.ravel()[chosen].astype(np.float64)
-        y = stereo_depth.ravel()[chosen].astype(np.float64)
+    if robust and n > _ROBUST_MAX_POINTS and relative.ndim == 2:
+        # an even, deterministic subsample: every step-th pixel in both directions
+        step = int(np.ceil(np.sqrt(n / _ROBUST_MAX_POINTS)))
+        sub_depth = stereo_depth[::step, ::step]
+        sub_valid = np.isfinite(sub_depth)
+        x = relative[::step, ::step][sub_valid]
+        y = sub_depth[sub_valid]
     else:
         x = relative[valid]
         y = stereo_depth[valid]

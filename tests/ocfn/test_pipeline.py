@@ -22,6 +22,7 @@ def render_view(planes, texture, *, shift_mm: float, size=(WIDTH, HEIGHT), f_px=
     ``planes``: ``(z_mm, (x0, y0, x1, y1) mm)``, the first entry the background (unbounded).
     ``shift_mm``: camera centre on the x axis (0 left, B right). Returns image and depth.
     """
+    texels_per_mm = 16.0 * f_px / F_PX  # about two texels per pixel at 300 mm
     width, height = size
     uu, vv = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     xn, yn = (uu - width / 2) / f_px, (vv - height / 2) / f_px
@@ -36,8 +37,8 @@ def render_view(planes, texture, *, shift_mm: float, size=(WIDTH, HEIGHT), f_px=
             x0, y0, x1, y1 = bounds
             hit &= (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
         depth[hit] = z
-        tex_x[hit] = x[hit] * 16.0 + 700.0 + 97.0 * index  # 16 texels per mm
-        tex_y[hit] = y[hit] * 16.0 + 700.0 + 53.0 * index
+        tex_x[hit] = (x[hit] * texels_per_mm + 700.0 + 97.0 * index) % texture.shape[1]
+        tex_y[hit] = (y[hit] * texels_per_mm + 700.0 + 53.0 * index) % texture.shape[0]
     image = cv2.remap(texture, tex_x.astype(np.float32), tex_y.astype(np.float32), cv2.INTER_CUBIC)
     return image, depth.astype(np.float32)
 
@@ -198,6 +199,39 @@ def test_options_are_validated():
     with pytest.raises(ValueError, match="mono"):
         PipelineOptions(mono="")
     assert PipelineOptions(depth_range_mm=[200, 300]).depth_range_mm == (200.0, 300.0)
+
+
+@pytest.mark.slow
+def test_full_size_frame_end_to_end():
+    """One 1200×1200 px per view raw frame of the reference rig, every stage on."""
+    rng = np.random.default_rng(11)
+    texture = cv2.GaussianBlur(rng.random((1400, 1400)).astype(np.float32), (0, 0), 3.0)
+    texture = np.clip((texture - texture.mean()) / texture.std() * 0.18 + 0.5, 0.02, 0.98)
+    planes = [(300.0, None), (230.0, (-12.0, -10.0, 14.0, 16.0))]
+    size, f_px = (1200, 1200), 4401.6
+    left, truth = render_view(planes, texture * 1.0, shift_mm=0.0, size=size, f_px=f_px)
+    right, _ = render_view(planes, texture * 1.0, shift_mm=B_MM, size=size, f_px=f_px)
+    K = [[f_px, 0.0, 600.0], [0.0, f_px, 600.0], [0.0, 0.0, 1.0]]
+    cal = Calibration.from_dict(
+        {
+            "format": "ocfn-calibration/1",
+            "raw_size": [2500, 1220],
+            "pixel_pitch_mm": 0.0024,
+            "left": {"roi": [10, 10, 1200, 1200], "K": K, "dist": [0] * 5},
+            "right": {"roi": [1290, 10, 1200, 1200], "K": K, "dist": [0] * 5},
+            "R": np.eye(3).tolist(),
+            "T": [-B_MM, 0.0, 0.0],
+            "metadata": {"depth_range_mm": [200.0, 340.0]},
+        }
+    )
+    frame = np.zeros((1220, 2500), dtype=np.uint16)
+    frame[10:1210, 10:1210] = np.round(left * 3000 + 300)
+    frame[10:1210, 1290:2490] = np.round(right * 3000 + 300)
+    result = run_pipeline(frame, cal)
+    assert result.depth.shape == (1200, 1200) and result.valid_fraction > 0.8
+    inner = np.abs(result.depth - truth)[50:-50, 150:-50]
+    assert np.median(inner) < 0.1  # mm at 230–300 mm
+    assert result.fit["n"] > 1_000_000 and result.timings_s["total"] > 0
 
 
 def test_package_exports_resolve():
