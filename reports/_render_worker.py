@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import sys
+import time
 from pathlib import Path
 
 
@@ -66,6 +68,55 @@ def _render(jobs: dict) -> int:
     return 0
 
 
+def _render_forked(jobs: dict) -> int:
+    """Import Open3D once, then render each image in a forked child with a watchdog.
+
+    Filament may stall in a later frame of a process on Mesa's CPU driver; a fresh child per
+    image avoids that without paying Open3D's import (seconds) for every image. A child that has
+    not finished after ``per_image_s`` is killed and the image tried once more.
+    """
+    import open3d  # noqa: F401 - imported once here, inherited by every child
+
+    per_image_s = float(jobs.get("per_image_s", 30.0))
+    failed = 0
+    for job in jobs["jobs"]:
+        single = {"width": jobs["width"], "height": jobs["height"], "jobs": [job]}
+        for attempt in (1, 2):
+            sys.stdout.flush()
+            sys.stderr.flush()
+            pid = os.fork()
+            if pid == 0:  # the child: render one image and leave without clean-up
+                code = 1
+                try:
+                    code = _render(single)
+                except BaseException as exc:  # noqa: BLE001 - reported through the exit code
+                    print(f"render failed: {exc}", file=sys.stderr)
+                finally:
+                    sys.stdout.flush()
+                    sys.stderr.flush()
+                    os._exit(code)
+            deadline = time.monotonic() + per_image_s
+            status = None
+            while time.monotonic() < deadline:
+                finished, code = os.waitpid(pid, os.WNOHANG)
+                if finished:
+                    status = code
+                    break
+                time.sleep(0.02)
+            if status is None:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                print(f"{job['out']}: stalled (attempt {attempt})", file=sys.stderr, flush=True)
+                continue
+            if status == 0 and Path(job["out"]).is_file():
+                break
+            print(f"{job['out']}: render failed with status {status}", file=sys.stderr)
+            break
+        else:
+            failed += 1
+    return 0 if failed == 0 else 1
+
+
 def main(argv: list[str]) -> int:
     if argv[:1] == ["--probe"]:
         out = Path(argv[1]) if len(argv) > 1 else None
@@ -78,7 +129,10 @@ def main(argv: list[str]) -> int:
         print("usage: python -m reports._render_worker JOBS.json | --probe OUT.png",
               file=sys.stderr)
         return 2
-    return _render(json.loads(Path(argv[0]).read_text(encoding="utf-8")))
+    jobs = json.loads(Path(argv[0]).read_text(encoding="utf-8"))
+    if hasattr(os, "fork") and len(jobs["jobs"]) > 1:
+        return _render_forked(jobs)
+    return _render(jobs)
 
 
 if __name__ == "__main__":

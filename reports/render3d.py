@@ -67,12 +67,13 @@ def disabled_reason() -> str | None:
 
 def render_meshes(jobs: list[RenderJob], *, width: int = 720, height: int = 540,
                   timeout_s: float | None = None) -> RenderOutcome:
-    """Render every job's mesh to its PNG, one child process per image.
+    """Render every job's mesh to its PNG in a child process.
 
     With Mesa's CPU driver, Filament sometimes stalls inside a *later* frame of a process (seen
-    on a loaded 2-core machine); the first frame of a process has always finished. So each image
-    gets its own child (about 2 s of start-up each), a watchdog stops a child that shows nothing
-    for ``PER_IMAGE_S`` seconds, and a stalled image is tried once more before it is given up.
+    on a loaded 2-core machine); the first frame of a process has always finished. So the child
+    (:mod:`reports._render_worker`) imports Open3D once and forks a fresh process per image,
+    with its own watchdog and one retry. Here, a second watchdog stops a child that reports no
+    image for ``PER_IMAGE_S`` seconds, and the remaining images go to a new child.
 
     Parameters
     ----------
@@ -99,7 +100,7 @@ def render_meshes(jobs: list[RenderJob], *, width: int = 720, height: int = 540,
     failures: list[str] = []
     with tempfile.TemporaryDirectory(prefix="ocfn-render-") as tmp:
         while pending and time.perf_counter() < deadline:
-            batch = pending[:1]
+            batch = list(pending)
             done, problem = _run_child(batch, Path(tmp), width, height, deadline)
             pending = [j for j in pending if j.out not in done]
             if problem is None:
@@ -129,14 +130,15 @@ def render_meshes(jobs: list[RenderJob], *, width: int = 720, height: int = 540,
                          f"{len(jobs)} views ({'; '.join(failures)})")
 
 
-#: a child that finishes no image for this long is stopped (its first image includes start-up)
-PER_IMAGE_S = 60.0
+#: a child that finishes no image for this long is stopped (its first image includes start-up);
+#: the child's own per-image watchdog is a third of it
+PER_IMAGE_S = 90.0
 
 
 def _run_child(batch: list[RenderJob], tmp: Path, width: int, height: int,
                deadline: float) -> tuple[set[Path], str | None]:
     """Run one worker on ``batch``; returns (images finished, None | problem)."""
-    spec = {"width": int(width), "height": int(height),
+    spec = {"width": int(width), "height": int(height), "per_image_s": PER_IMAGE_S / 3,
             "jobs": [{"mesh": str(j.mesh), "out": str(j.out), "view": list(j.view),
                       "up": list(j.up), "fov_deg": j.fov_deg} for j in batch]}
     jobs_file = tmp / "jobs.json"
