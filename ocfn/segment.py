@@ -23,7 +23,7 @@ from ocfn.errors import FrameError
 if TYPE_CHECKING:
     from ocfn.measure import PlaneFit
 
-__all__ = ["PlaneRegion", "segment_planes"]
+__all__ = ["PlaneRegion", "estimate_noise_mm", "segment_planes"]
 
 #: a region is planar when its RMS residual is at most this fraction of the tolerance (points
 #: spread evenly over ±tolerance give 0.58); choose tolerance_mm >= 3.5 × the depth noise
@@ -101,13 +101,24 @@ def _coplanar(a: PlaneRegion, b: PlaneRegion, cloud: np.ndarray, tolerance: floa
     return True
 
 
+def estimate_noise_mm(depth: np.ndarray) -> float:
+    """Robust depth noise (mm) from horizontal neighbour differences: 1.4826·MAD / √2."""
+    diff = np.abs(depth[:, 1:] - depth[:, :-1])
+    diff = diff[np.isfinite(diff)]
+    if diff.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(diff) / np.sqrt(2.0))
+
+
 def segment_planes(
     depth: np.ndarray,
     *,
     P1: np.ndarray,
-    tolerance_mm: float = 1.0,
+    tolerance_mm: float | None = None,
     min_px: int = 2000,
+    max_tilt_deg: float = 60.0,
     max_planes: int = 20,
+    work_px: int = 250_000,
     sample: int = 3000,
     hypotheses: int = 200,
     seed: int = 0,
@@ -120,12 +131,19 @@ def segment_planes(
         Depth in the rectified left view; NaN where unmeasured.
     P1 : ndarray, shape (3, 4)
         The rectified left projection.
-    tolerance_mm : float
-        Largest distance of a pixel's 3D point from a plane that still belongs to it.
+    tolerance_mm : float, optional
+        Largest distance of a pixel's 3D point from a plane that still belongs to it. Default:
+        ``max(1, 4 × the estimated depth noise)`` (:func:`estimate_noise_mm`).
     min_px : int
-        Smallest region kept, px.
+        Smallest region kept, px (of the full map).
+    max_tilt_deg : float
+        Planes steeper than this to the image plane are dropped (the ramps that hole filling
+        leaves across depth steps look like very steep planes).
     max_planes : int
         Most planes peeled off (each may yield several regions).
+    work_px : int
+        The peeling runs on every k-th pixel so that about this many pixels remain; the final
+        masks are refined and the planes refitted at full resolution.
     sample, hypotheses : int
         RANSAC subsample size and number of 3-point hypotheses per plane.
     seed : int
@@ -135,28 +153,40 @@ def segment_planes(
     -------
     list of PlaneRegion
     """
-    from ocfn.measure import back_project, fit_plane
+    from ocfn.measure import _intrinsics, back_project, fit_plane
 
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise FrameError(f"depth must be a 2-D map, got shape {depth.shape}")
+    if tolerance_mm is None:
+        tolerance_mm = max(1.0, 4.0 * estimate_noise_mm(depth))
     if not tolerance_mm > 0:
         raise FrameError(f"tolerance_mm must be > 0, got {tolerance_mm}")
     if min_px < 3:
         raise FrameError(f"min_px must be >= 3, got {min_px}")
-    height, width = depth.shape
+    if not 0 < max_tilt_deg <= 90:
+        raise FrameError(f"max_tilt_deg must be in (0, 90], got {max_tilt_deg}")
+    fx, fy, cx, cy = _intrinsics(P1)
+    step = max(1, int(np.ceil(np.sqrt(depth.size / max(work_px, 1)))))
+    small = np.ascontiguousarray(depth[::step, ::step])
+    P1_small = np.array(
+        [[fx / step, 0, cx / step, 0], [0, fy / step, cy / step, 0], [0, 0, 1, 0]], dtype=float
+    )
+    min_small = max(3, int(np.ceil(min_px / step**2)))
+    height, width = small.shape
     rng = np.random.default_rng(seed)
-    valid = np.isfinite(depth)
+    valid = np.isfinite(small)
     vv, uu = np.mgrid[0:height, 0:width]
-    z = np.where(valid, depth, 0.0).astype(np.float64)
-    x, y = back_project(uu, vv, z, P1)
+    z = np.where(valid, small, 0.0).astype(np.float64)
+    x, y = back_project(uu, vv, z, P1_small)
     cloud = np.stack([x, y, z], axis=-1)
     remaining = valid.copy()
     regions: list[PlaneRegion] = []
+    max_slope = np.tan(np.radians(max_tilt_deg))
     misses = 0
     for _ in range(max_planes):
         candidates = np.flatnonzero(remaining)
-        if candidates.size < min_px:
+        if candidates.size < min_small:
             break
         chosen = rng.choice(candidates, size=min(sample, candidates.size), replace=False)
         plane = _ransac_plane(cloud.reshape(-1, 3)[chosen], tolerance_mm, rng, hypotheses)
@@ -169,14 +199,18 @@ def segment_planes(
         )
         found = False
         for label in range(1, count):
-            if stats[label, cv2.CC_STAT_AREA] < min_px:
+            if stats[label, cv2.CC_STAT_AREA] < min_small:
                 continue
             seed_mask = (labels == label) & remaining
-            if np.count_nonzero(seed_mask) < min_px:
+            if np.count_nonzero(seed_mask) < min_small:
                 continue
-            region = _grow(depth, seed_mask, remaining, cloud, tolerance_mm, P1, fit_plane)
+            region = _grow(small, seed_mask, remaining, cloud, tolerance_mm, P1_small, fit_plane)
+            _, c1, c2 = region.fit.coefficients
             if region.fit.rms_um > _PLANAR_RMS * 1000.0 * tolerance_mm:
                 continue  # e.g. strips of two surfaces cut by one tilted plane
+            if np.hypot(c1, c2) > max_slope:
+                remaining &= ~region.mask  # a ramp across a depth step, not a surface
+                continue
             regions.append(region)
             remaining &= ~region.mask
             found = True
@@ -193,12 +227,30 @@ def segment_planes(
         for i, other in enumerate(pending):
             if _coplanar(current, other, cloud, tolerance_mm):
                 del pending[i]
-                pending.insert(0, _region(depth, current.mask | other.mask, P1, fit_plane))
+                merged = _region(small, current.mask | other.mask, P1_small, fit_plane)
+                pending.insert(0, merged)
                 break
         else:
             done.append(current)
-    done.sort(key=lambda region: region.n_px, reverse=True)
-    return done
+    # back to full resolution: each coarse pixel stands for a step×step block; keep the pixels of
+    # the block that lie on the plane, then refit there
+    full: list[PlaneRegion] = []
+    rows_full, cols_full = depth.shape
+    for region in done:
+        block = np.repeat(np.repeat(region.mask, step, axis=0), step, axis=1)
+        block = block[:rows_full, :cols_full]
+        vv, uu = np.nonzero(block & np.isfinite(depth))
+        zz = depth[vv, uu].astype(np.float64)
+        xx, yy = back_project(uu.astype(np.float64), vv.astype(np.float64), zz, P1)
+        c0, c1, c2 = region.fit.coefficients
+        near = np.abs(zz - (c0 + c1 * xx + c2 * yy)) / np.sqrt(1 + c1 * c1 + c2 * c2)
+        mask = np.zeros(depth.shape, dtype=bool)
+        keep = near < tolerance_mm
+        mask[vv[keep], uu[keep]] = True
+        if np.count_nonzero(mask) >= min_px:
+            full.append(_region(depth, mask, P1, fit_plane))
+    full.sort(key=lambda region: region.n_px, reverse=True)
+    return full
 
 
 def _plane_distance(cloud: np.ndarray, fit: PlaneFit) -> np.ndarray:

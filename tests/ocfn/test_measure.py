@@ -129,3 +129,16 @@ def test_segmentation_is_deterministic_and_validates(rng):
         segment_planes(depth, P1=P1, tolerance_mm=0)
     with pytest.raises(FrameError, match="min_px"):
         segment_planes(depth, P1=P1, min_px=1)
+    with pytest.raises(FrameError, match="max_tilt_deg"):
+        segment_planes(depth, P1=P1, max_tilt_deg=0)
+
+
+def test_segmentation_on_a_strided_grid_matches_full_resolution(rng):
+    depth, _ = _cards(rng)
+    full = segment_planes(depth, P1=P1, min_px=500, work_px=depth.size)
+    strided = segment_planes(depth, P1=P1, min_px=500, work_px=depth.size // 9)
+    assert len(full) == len(strided) == 7
+    by_depth = lambda regions: sorted(regions, key=lambda r: r.fit.center_depth_mm)  # noqa: E731
+    for a, b in zip(by_depth(full), by_depth(strided), strict=True):
+        assert abs(a.fit.center_depth_mm - b.fit.center_depth_mm) < 0.02
+        assert abs(a.n_px - b.n_px) < 0.05 * a.n_px
