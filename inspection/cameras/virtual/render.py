@@ -127,16 +127,22 @@ def build_surfaces(scene: Scene) -> list[Surface]:
     return out
 
 
-def _bbox(surface: Surface, rays: Rays, pad: int = 4) -> tuple[slice, slice] | None:
-    """Pixel bounding box of a surface in a camera (``None`` if it cannot be seen)."""
+def _bbox(surface: Surface, rays: Rays, pad: int = 4
+          ) -> tuple[tuple[slice, slice], float] | None:
+    """Pixel bounding box of a surface in a camera and a lower bound of its depth there.
+
+    ``None`` if it cannot be seen. The bound is the smallest Z of the enclosing box's corners
+    (the ray parameter is Z, so no hit on the surface can be nearer).
+    """
     h, w = rays.shape
     corners = surface.corners()
     rot = cv2.Rodrigues(rays.rvec)[0]
     z = (corners @ rot.T + rays.tvec)[:, 2]
     if np.all(z <= 0):
         return None
+    z_min = float(z.min())
     if np.any(z <= 1.0):
-        return slice(0, h), slice(0, w)
+        return (slice(0, h), slice(0, w)), z_min
     px, _ = cv2.projectPoints(corners.reshape(-1, 1, 3), rays.rvec, rays.tvec, rays.K, rays.dist)
     px = px.reshape(-1, 2)
     x0, y0 = np.floor(px.min(axis=0)).astype(int) - pad
@@ -144,7 +150,7 @@ def _bbox(surface: Surface, rays: Rays, pad: int = 4) -> tuple[slice, slice] | N
     x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
     if x0 >= x1 or y0 >= y1:
         return None
-    return slice(y0, y1), slice(x0, x1)
+    return (slice(y0, y1), slice(x0, x1)), z_min
 
 
 def _shade(nx, ny, nz, light: np.ndarray, ambient: float) -> np.ndarray:
@@ -201,15 +207,15 @@ def _intersect(surface: Surface, o: np.ndarray, dx, dy, dz):
     return t, col, row, (nx / norm, ny / norm, nz / norm)
 
 
-def _footprint(rays: Rays, t, dx, dy, dz, normal) -> float:
+def _footprint(rays: Rays, t, dx, dy, dz, normal, *, step: int = 8) -> float:
     """Pixel footprint (mm) on a surface, from a sparse sample of its hits (for prefiltering)."""
-    sample = t[::8, ::8]
+    sample = t[::step, ::step]
     finite = np.isfinite(sample)
     if not finite.any():
         return 0.0
     rng_mm = float(np.median(sample[finite]))
-    ddx, ddy, ddz = dx[::8, ::8][finite], dy[::8, ::8][finite], dz[::8, ::8][finite]
-    nrm = [np.broadcast_to(nk, dx.shape)[::8, ::8][finite] for nk in normal]
+    ddx, ddy, ddz = (a[::step, ::step][finite] for a in (dx, dy, dz))
+    nrm = [np.broadcast_to(nk, dx.shape)[::step, ::step][finite] for nk in normal]
     dn = np.sqrt(ddx * ddx + ddy * ddy + ddz * ddz)
     cos = np.abs(ddx * nrm[0] + ddy * nrm[1] + ddz * nrm[2]) / dn
     return rays.pixel_angle * rng_mm * float(np.median(dn)) / max(float(np.median(cos)), 0.25)
@@ -232,6 +238,9 @@ def _radiance(surf: Surface, col_mm, row_mm, normal, footprint: float, light: np
                            borderMode=cv2.BORDER_REPLICATE)
     return albedo * _shade(*normal, light, ambient)
 
+
+#: rows per band of the ray cast (a band is skipped where nearer surfaces already cover it)
+_CAST_BAND_ROWS = 64
 
 #: sub-pixel offsets of the 2×2 supersampling applied to pixels on object silhouettes
 _EDGE_SAMPLES = ((-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25))
@@ -273,23 +282,34 @@ def cast(surfaces: list[Surface], rays: Rays, *, scene: Scene | None = None,
         light = np.asarray(scene.light_direction, np.float32)
         light /= np.linalg.norm(light)
     footprints: dict[int, float] = {}
-    for surf in surfaces:
-        box = _bbox(surf, rays)
-        if box is None:
-            continue
-        dx, dy, dz = rays.dx[box], rays.dy[box], rays.dz[box]
-        t, col_mm, row_mm, normal = _intersect(surf, rays.origin, dx, dy, dz)
-        closer = t < depth[box]
-        if not closer.any():
-            continue
-        depth[box][closer] = t[closer]
-        labels[box][closer] = surf.label_id
-        if not shade:
-            continue
-        footprints[surf.label_id] = _footprint(rays, t, dx, dy, dz, normal)
-        rad = _radiance(surf, col_mm, row_mm, normal, footprints[surf.label_id], light,
-                        scene.ambient)
-        radiance[box][closer] = rad[closer]
+    placed = [(surf, found) for surf in surfaces if (found := _bbox(surf, rays)) is not None]
+    placed.sort(key=lambda item: item[1][1])  # nearest first: farther ones test fewer pixels
+    for surf, ((rows, cols), z_min) in placed:
+        if shade:  # the footprint on the surface, from a sparse grid over its box
+            sparse = (slice(rows.start, rows.stop, 8), slice(cols.start, cols.stop, 8))
+            sdx, sdy, sdz = rays.dx[sparse], rays.dy[sparse], rays.dz[sparse]
+            st, _, _, snormal = _intersect(surf, rays.origin, sdx, sdy, sdz)
+            footprint = _footprint(rays, st, sdx, sdy, sdz, snormal, step=1)
+        for b0 in range(rows.start, rows.stop, _CAST_BAND_ROWS):
+            b1 = min(b0 + _CAST_BAND_ROWS, rows.stop)
+            # only pixels whose current hit lies beyond the surface's nearest point can change
+            open_cols = np.flatnonzero((depth[b0:b1, cols] > z_min).any(axis=0))
+            if open_cols.size == 0:
+                continue
+            box = (slice(b0, b1), slice(cols.start + int(open_cols[0]),
+                                        cols.start + int(open_cols[-1]) + 1))
+            dx, dy, dz = rays.dx[box], rays.dy[box], rays.dz[box]
+            t, col_mm, row_mm, normal = _intersect(surf, rays.origin, dx, dy, dz)
+            closer = t < depth[box]
+            if not closer.any():
+                continue
+            depth[box][closer] = t[closer]
+            labels[box][closer] = surf.label_id
+            if not shade:
+                continue
+            footprints[surf.label_id] = footprint
+            rad = _radiance(surf, col_mm, row_mm, normal, footprint, light, scene.ambient)
+            radiance[box][closer] = rad[closer]
     if shade:
         _antialias_silhouettes(radiance, depth, labels, surfaces, rays, footprints, light,
                                scene.ambient)

@@ -61,12 +61,18 @@ class SensorModel:
             self.photon_rate_e_per_ms * exposure_ms)
         lam += np.float32(self.dark_current_e_per_ms * exposure_ms)
         np.clip(lam, 0.0, self.full_well_e, out=lam)
-        electrons = lam + np.sqrt(lam) * rng.standard_normal(lam.shape, dtype=np.float32)
+        read_var = np.float32(self.read_noise_e ** 2)
+        # shot and read noise are independent Gaussians where λ is large: one draw of
+        # N(λ, λ + σ_read²) per pixel; dim pixels get exact Poisson plus the read noise
+        electrons = rng.standard_normal(lam.shape, dtype=np.float32)
+        electrons *= np.sqrt(lam + read_var)
+        electrons += lam
         low = lam < POISSON_EXACT_BELOW_E
-        if low.any():
-            electrons[low] = rng.poisson(lam[low]).astype(np.float32)
-        electrons += rng.standard_normal(lam.shape, dtype=np.float32) * np.float32(
-            self.read_noise_e)
+        n_low = int(np.count_nonzero(low))
+        if n_low:
+            electrons[low] = (rng.poisson(lam[low]).astype(np.float32)
+                              + rng.standard_normal(n_low, dtype=np.float32)
+                              * np.float32(self.read_noise_e))
         np.clip(electrons, 0.0, self.full_well_e, out=electrons)
         dn = electrons * np.float32(gain / self.conversion_e_per_dn) + np.float32(
             self.black_level_dn)
