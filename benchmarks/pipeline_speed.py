@@ -29,6 +29,7 @@ from scipy.interpolate import griddata
 
 from ocfn.calibration import Calibration
 from ocfn.fusion import confidence_map, fuse
+from ocfn.interpolate import fill_holes
 from ocfn.mono import GuidedPrior
 from ocfn.pipeline import PipelineOptions, run_pipeline
 
@@ -241,6 +242,15 @@ def main() -> None:
     print(
         f"speed-up {slow_s / min(fast_times):.0f}x; agreement: max |diff| "
         f"{np.abs(difference).max():.4f} mm, RMS {np.sqrt(np.mean(difference**2)):.5f} mm"
+    )
+    # away from depth steps (the 9×9 neighbourhood of the filled stereo depth spans <= 1 mm)
+    filled = fill_holes(stereo)
+    kernel = np.ones((9, 9), np.uint8)
+    smooth = (cv2.dilate(filled, kernel) - cv2.erode(filled, kernel)) <= 1.0
+    print(
+        f"away from depth steps ({100 * smooth.mean():.2f} % of the pixels): max |diff| "
+        f"{np.abs(difference[smooth]).max():.4f} mm, RMS "
+        f"{np.sqrt(np.mean(difference[smooth] ** 2)):.5f} mm"
     )
     if args.skip_shuffled:
         return
