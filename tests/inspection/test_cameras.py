@@ -151,3 +151,37 @@ def test_ground_truth_mask_and_capture_fields():
         truth.mask("K")
     cap = Capture(np.zeros((2, 2), np.uint16), {"frame_count": 1})
     assert cap.truth is None
+
+
+def _video(path):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10, (32, 24), False)
+    if not writer.isOpened():
+        pytest.skip("this OpenCV build cannot write MJPG video")
+    for _ in range(3):
+        writer.write(np.full((24, 32), 90, np.uint8))
+    writer.release()
+    return path
+
+
+@pytest.mark.parametrize("kind", ["virtual", "folder", "opencv"])
+def test_every_camera_honours_the_protocol(kind, tmp_path, rng):
+    if kind == "virtual":
+        spec = {"type": "virtual", "scene": "inclined-sheet", "seed": 2}
+    elif kind == "folder":
+        _write_frames(tmp_path, ["a.png", "b.png"], rng)
+        spec = {"type": "folder", "path": str(tmp_path)}
+    else:
+        spec = {"type": "opencv", "device": str(_video(tmp_path / "clip.avi"))}
+    with open_camera(spec) as cam:
+        assert isinstance(cam, Camera)
+        cap = cam.capture()
+        assert isinstance(cap, Capture)
+        assert cap.frame.ndim == 2 and cap.frame.dtype in (np.uint8, np.uint16)
+        for key in ("exposure_ms", "gain", "timestamp_utc", "frame_count"):
+            assert key in cap.metadata, key
+        assert cap.metadata["frame_count"] == 1
+        assert cap.metadata["timestamp_utc"].endswith("Z")
+        assert cam.identity()["type"] == kind
+        assert (cap.truth is not None) == (kind == "virtual")
+    with pytest.raises(CameraError, match="closed"):
+        cam.capture()
