@@ -454,16 +454,26 @@ def _rig(check: _Checker, data: dict, source: Path, check_paths: bool) -> RigSpe
 def _ocfn(check: _Checker, data: dict) -> dict[str, Any]:
     table = check.table(data, "ocfn", "")
     allowed = OCFN_KEYS
+    nested: dict[str, tuple[str, ...]] = {}
     try:  # the pipeline's own options are the authority once it is installed
-        from dataclasses import fields
+        from dataclasses import fields, is_dataclass
 
         from ocfn.pipeline import PipelineOptions
 
+        defaults = PipelineOptions()
         allowed = tuple(f.name for f in fields(PipelineOptions))
+        nested = {f.name: tuple(g.name for g in fields(getattr(defaults, f.name)))
+                  for f in fields(PipelineOptions) if is_dataclass(getattr(defaults, f.name))}
     except ImportError:
         pass
     check.unknown(table, "ocfn", allowed)
     options = dict(table)
+    for name, keys in nested.items():  # [ocfn.stereo], [ocfn.refinement]: their own fields
+        if name in table:
+            if isinstance(table[name], dict):
+                check.unknown(table[name], f"ocfn.{name}", keys)
+            else:
+                check.problem(f"ocfn.{name}", f"expected a table, got {_show(table[name])}")
     mono = check.string(table, "mono", "ocfn")
     if mono is not None and mono not in ("guided", "none") and not mono.startswith("onnx:"):
         check.problem("ocfn.mono", f"{mono!r} is not one of: guided, none, onnx:MODEL.onnx")

@@ -86,10 +86,31 @@ def open_rig(recipe, *, calibration=None) -> Iterator[tuple[Any, Any, Any]]:
 
 
 def pipeline_options(recipe):
-    """The recipe's ``[ocfn]`` table as :class:`ocfn.pipeline.PipelineOptions`."""
+    """The recipe's ``[ocfn]`` table as :class:`ocfn.pipeline.PipelineOptions`.
+
+    Sub-tables (``[ocfn.stereo]``, ``[ocfn.refinement]``) replace fields of the default
+    parameter objects; a value the pipeline rejects is a recipe error naming the key.
+    """
+    from dataclasses import is_dataclass, replace
+
+    from inspection.errors import RecipeError
     from ocfn.pipeline import PipelineOptions
 
-    return PipelineOptions(**recipe.ocfn)
+    defaults = PipelineOptions()
+    values = {}
+    for key, value in recipe.ocfn.items():
+        default = getattr(defaults, key, None)
+        try:
+            values[key] = (replace(default, **value)
+                           if isinstance(value, dict) and is_dataclass(default) else value)
+        except (TypeError, ValueError) as exc:
+            problem = f"{recipe.source}: ocfn.{key}: {exc}"
+            raise RecipeError(problem, [problem]) from exc
+    try:
+        return PipelineOptions(**values)
+    except (TypeError, ValueError) as exc:
+        problem = f"{recipe.source}: ocfn: {exc}"
+        raise RecipeError(problem, [problem]) from exc
 
 
 def _identity(obj: Any) -> dict[str, Any]:
