@@ -273,6 +273,23 @@ def verdict_lines(analysis: dict[str, Any]) -> list[str]:
                      f"fx {fit['fx_px']:.1f} px ({fit['fx_error_pct']:+.3f} %) -> {fit['file']}")
     elif fit:
         lines.append(f"  calibration: failed: {fit.get('error')}")
+    comparison = analysis.get("truth_comparison")
+    if comparison:
+        rows = [("whole view", comparison)] + sorted(comparison.get("by_object", {}).items())
+        for name, both in rows:
+            if both["fused"]["coverage"] is None:  # the object is not in view
+                continue
+            parts = []
+            for key in ("fused", "stereo"):
+                c = both[key]
+                if c["coverage"] is None or c["rmse_mm"] is None:
+                    parts.append(f"{key}: no depth")
+                    continue
+                parts.append(f"{key}: coverage {100 * c['coverage']:.1f} %, RMSE "
+                             f"{c['rmse_mm']:.2f} mm, median |error| "
+                             f"{c['median_abs_error_mm']:.2f} mm, within 1 % "
+                             f"{100 * c['within_1pct']:.1f} %")
+            lines.append(f"  vs truth, {name}: " + "; ".join(parts))
     for c in analysis.get("criteria", []):
         measured = "n/a" if c["measured"] is None else f"{c['measured']:.6g}"
         lines.append(f"  {c['name']}: {measured} {c['unit']} {c['comparison']} {c['limit']}: "
