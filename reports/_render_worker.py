@@ -73,15 +73,17 @@ def _render_forked(jobs: dict) -> int:
 
     Filament may stall in a later frame of a process on Mesa's CPU driver; a fresh child per
     image avoids that without paying Open3D's import (seconds) for every image. A child that has
-    not finished after ``per_image_s`` is killed and the image tried once more.
+    not finished after ``per_image_s`` is killed and the image tried again, ``attempts`` times in
+    all.
     """
     import open3d  # noqa: F401 - imported once here, inherited by every child
 
-    per_image_s = float(jobs.get("per_image_s", 30.0))
+    per_image_s = float(jobs.get("per_image_s", 12.0))
+    attempts = int(jobs.get("attempts", 3))
     failed = 0
     for job in jobs["jobs"]:
         single = {"width": jobs["width"], "height": jobs["height"], "jobs": [job]}
-        for attempt in (1, 2):
+        for attempt in range(1, attempts + 1):
             sys.stdout.flush()
             sys.stderr.flush()
             pid = os.fork()
@@ -130,7 +132,7 @@ def main(argv: list[str]) -> int:
               file=sys.stderr)
         return 2
     jobs = json.loads(Path(argv[0]).read_text(encoding="utf-8"))
-    if hasattr(os, "fork") and len(jobs["jobs"]) > 1:
+    if hasattr(os, "fork"):
         return _render_forked(jobs)
     return _render(jobs)
 

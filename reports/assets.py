@@ -128,6 +128,7 @@ def build_assets(run: RunFolder, scratch: Path) -> Assets:
         within = float(np.mean(np.abs(dev.residual_um[finite]) <= tol) * 100.0)
         figure = PlaneFigure(entry, dev, map_png, figures / f"{stem}_3d.png", cloud,
                              exaggeration, within)
+        figure.view_png.unlink(missing_ok=True)  # never show a view left by an earlier build
         if number < MAX_3D_VIEWS:
             vertices, colors, faces = grid_mesh(relief_points(dev, exaggeration=exaggeration),
                                                 rgb, max_side=140)
@@ -187,6 +188,7 @@ def _comparison(run: RunFolder, cache: dict, step: int, figures: Path, scratch: 
     vertices, vcolors, faces = grid_mesh(surface.astype(np.float32), colours, max_side=220)
     mesh = write_ply(scratch / f"surface_step{step:04d}.ply", vertices, vcolors, faces=faces)
     surface_png = figures / f"surface_step{step:04d}_3d.png"
+    surface_png.unlink(missing_ok=True)
     assets.jobs.append(RenderJob(mesh=mesh, out=surface_png, view=(0.35, -1.0, 1.1)))
     error = None
     if truth is not None and truth.shape == depth.shape:

@@ -92,8 +92,8 @@ def _first_page(run: RunFolder, operator: str, outcome: RenderOutcome) -> list:
                         f"{calib.get('sha256', '-')}, created {created or '-'}"],
         ["software version", f"OCFN Inspect {m.get('software_version', '-')} (run); report "
                              f"built with {_version()}"],
-        ["3D views", "Open3D offscreen renderer" if outcome.ok else
-                     f"unavailable: {outcome.reason}; 2D maps shown instead"],
+        ["3D views", f"Open3D offscreen renderer, {len(outcome.rendered)} views" if outcome.ok
+                     else f"unavailable: {outcome.reason}; 2D maps shown instead"],
     ]
     story += [paragraph("Run and rig", "h2"),
               grid_table(info, widths=[36 * mm, FRAME_W - 36 * mm], header=False)]
@@ -176,15 +176,16 @@ def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
     if not assets.planes:
         return []
     story: list = [PageBreak(), paragraph("Deviation maps", "h1"), paragraph(
-        "Each region is refitted with a plane (total least squares on the points back-projected "
-        "with the rectified left camera); colours show the signed distance to it: green inside "
+        "Each region is refitted with a plane (Huber-weighted least squares on the points "
+        "back-projected with the rectified left camera); colours show the signed distance of every "
+        "measured pixel to it, outliers included: green inside "
         "the tolerance band, warm above (towards the camera), cool below, grey unmeasured. The "
         f"scale, ±{fmt(assets.scale_um)} µm, is the same for every map of this report. Left: "
         "Open3D offscreen rendering of the region as a relief (height = deviation, exaggerated); "
         "right: the 2D map in pixels of the rectified left view.")]
     if not outcome.ok:
         story.append(paragraph(f"3D views unavailable ({outcome.reason}); the 2D maps are "
-                               "shown instead.", "note"))
+                               "shown alone where a view is missing.", "note"))
     bar = vector.deviation_colorbar(scale_um=assets.scale_um,
                                     tolerance_um=assets.planes[0].deviation.tolerance_um)
     story.append(bar)
@@ -196,17 +197,21 @@ def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
         heading = paragraph(f"Step {dev.step}, region {dev.region}: flatness (peak to valley) "
                             f"{fmt(entry.get('ptv_um'), 4)} µm", "h2")
         flat = image(plane.map_png, width=half, max_height=70 * mm)
-        if outcome.ok and plane.view_png.is_file():
+        if plane.view_png.is_file():
             cells = [[image(plane.view_png, width=half, max_height=70 * mm), flat]]
         else:
             cells = [[paragraph("3D view unavailable: see the note above", "caption"), flat]]
         table = Table(cells, colWidths=[half + 3 * mm, half + 3 * mm])
+        if dev.tolerance_um:
+            tolerance = f"tolerance ±{fmt(dev.tolerance_um)} µm"
+            inside = f", {plane.within_pct:.1f} % inside the tolerance"
+        else:
+            tolerance, inside = "no tolerance set (no green band)", ""
         caption = paragraph(
             f"analysis: depth {fmt(entry.get('depth_mm'), 8)} mm, RMS {fmt(entry.get('rms_um'), 4)}"
-            f" µm, peak to valley {fmt(entry.get('ptv_um'), 4)} µm, tolerance "
-            f"±{fmt(entry.get('tolerance_um'))} µm. Report refit: RMS {dev.rms_um:.3g} µm, peak "
-            f"to valley {dev.ptv_um:.4g} µm over {dev.n_px} px, {plane.within_pct:.1f} % inside "
-            f"the tolerance; relief exaggerated ×{plane.exaggeration:.3g}.", "small")
+            f" µm, peak to valley {fmt(entry.get('ptv_um'), 4)} µm, {tolerance}. Report refit: "
+            f"RMS {dev.rms_um:.3g} µm, peak to valley {dev.ptv_um:.4g} µm over {dev.n_px} px"
+            f"{inside}; relief exaggerated ×{plane.exaggeration:.3g}.", "small")
         story.append(KeepTogether([heading, table, caption, Spacer(1, 3 * mm)]))
     return story
 
@@ -216,7 +221,7 @@ def _comparison(assets: Assets, outcome: RenderOutcome, truth_comparison: Any) -
     if comp is None:
         return []
     panels = list(comp.panels)
-    if outcome.ok and comp.surface_png.is_file():
+    if comp.surface_png.is_file():
         panels.append(("rendered 3D surface (Open3D)", comp.surface_png))
     width = (FRAME_W - 4 * mm) / max(len(panels), 1)
     images = [[image(path, width=width - 2 * mm, max_height=70 * mm) for _, path in panels],
@@ -230,7 +235,7 @@ def _comparison(assets: Assets, outcome: RenderOutcome, truth_comparison: Any) -
                    Table(images, colWidths=[width] * len(panels)),
                    vector.depth_colorbar(low_mm=comp.low_mm, high_mm=comp.high_mm)]
     story += _truth_table(truth_comparison)
-    if not outcome.ok:
+    if not comp.surface_png.is_file():
         story.append(paragraph(f"3D surface unavailable ({outcome.reason}).", "note"))
     return story
 

@@ -1,7 +1,8 @@
 """Signed deviation from a fitted plane, and the point clouds and meshes that show it.
 
 A region's pixels are back-projected with the rectified left camera's ``P1`` (X = (u - cx) Z / fx,
-Y = (v - cy) Z / fy, Z = depth), a plane is fitted to the 3D points by total least squares, and
+Y = (v - cy) Z / fy, Z = depth), a plane is fitted to the 3D points (Huber-weighted with
+``ocfn.measure.fit_plane``, so a defect does not tilt it; total least squares on request), and
 each point's signed distance to it is the deviation: positive **above** the surface (towards the
 camera), negative below. Flatness is the peak-to-valley of the deviations.
 """
@@ -78,10 +79,36 @@ def region_mask(shape: tuple[int, int], *, bbox_px=None, mask: np.ndarray | None
     return full, (x0, y0, int(cols.max()) - x0 + 1, int(rows.max()) - y0 + 1)
 
 
+def _plane_through(points: np.ndarray, depth: np.ndarray, region: np.ndarray, P1: np.ndarray,
+                   robust: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(unit normal towards the camera, a point on the plane) for the region's plane.
+
+    ``robust`` uses ``ocfn.measure.fit_plane`` with Huber weights (a defect does not pull the
+    plane); otherwise, or without ``ocfn.measure``, a total-least-squares fit.
+    """
+    if robust:
+        try:
+            from ocfn.measure import fit_plane
+        except ImportError:
+            fit_plane = None
+        if fit_plane is not None:
+            c0, c1, c2 = fit_plane(depth, region, P1=P1, robust=True).coefficients
+            normal = np.array([c1, c2, -1.0]) / np.sqrt(1.0 + c1 * c1 + c2 * c2)
+            return normal, np.array([0.0, 0.0, c0])
+    centroid = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - centroid, full_matrices=False)
+    normal = vt[2] / np.linalg.norm(vt[2])
+    return (-normal if normal[2] > 0 else normal), centroid
+
+
 def plane_deviation(depth_mm: np.ndarray, region: np.ndarray, *, P1: np.ndarray,
-                    step: int = 0, name: str = "region",
-                    tolerance_um: float | None = None) -> DeviationMap:
+                    step: int = 0, name: str = "region", tolerance_um: float | None = None,
+                    robust: bool = True) -> DeviationMap:
     """Fit a plane to a region and return every pixel's signed deviation from it.
+
+    The plane is fitted robustly (Huber-weighted, ``ocfn.measure.fit_plane``) by default, but
+    the deviation is reported for *every* measured pixel of the region, outliers included: the
+    map is there to show them.
 
     Parameters
     ----------
@@ -90,6 +117,8 @@ def plane_deviation(depth_mm: np.ndarray, region: np.ndarray, *, P1: np.ndarray,
     P1 : ndarray, shape (3, 4)
     step, name, tolerance_um
         Carried into the result for labelling.
+    robust : bool
+        Huber-weighted plane (default) or plain total least squares.
 
     Returns
     -------
@@ -110,13 +139,9 @@ def plane_deviation(depth_mm: np.ndarray, region: np.ndarray, *, P1: np.ndarray,
     if n_px < 3:
         raise ValueError(f"region {name!r} of step {step} has {n_px} measured px; need >= 3")
     points = back_project(crop, P1, origin=(x0, y0))
-    selected = points[inside].astype(np.float64)
-    centroid = selected.mean(axis=0)
-    _, _, vt = np.linalg.svd(selected - centroid, full_matrices=False)
-    normal = vt[2] / np.linalg.norm(vt[2])
-    if normal[2] > 0:  # point it towards the camera (which looks along +Z)
-        normal = -normal
-    distance_um = ((points.astype(np.float64) - centroid) @ normal) * 1000.0
+    normal, origin = _plane_through(points[inside].astype(np.float64), depth, region, P1, robust)
+    # signed distance, positive towards the camera (which looks along +Z)
+    distance_um = ((points.astype(np.float64) - origin) @ normal) * 1000.0
     residual = np.where(inside, distance_um, np.nan).astype(np.float32)
     values = residual[inside]
     points = np.where(inside[..., None], points, np.nan).astype(np.float32)

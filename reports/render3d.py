@@ -69,11 +69,12 @@ def render_meshes(jobs: list[RenderJob], *, width: int = 720, height: int = 540,
                   timeout_s: float | None = None) -> RenderOutcome:
     """Render every job's mesh to its PNG in a child process.
 
-    With Mesa's CPU driver, Filament sometimes stalls inside a *later* frame of a process (seen
-    on a loaded 2-core machine); the first frame of a process has always finished. So the child
-    (:mod:`reports._render_worker`) imports Open3D once and forks a fresh process per image,
-    with its own watchdog and one retry. Here, a second watchdog stops a child that reports no
-    image for ``PER_IMAGE_S`` seconds, and the remaining images go to a new child.
+    With Mesa's CPU driver on a loaded machine, Filament now and then stalls inside a frame and
+    never returns (seen in a long-lived renderer after a few images, and in about one fresh
+    process in fifteen). So the child (:mod:`reports._render_worker`) imports Open3D once and
+    forks a fresh process per image, killed after ``IMAGE_WATCHDOG_S`` and tried up to
+    ``IMAGE_ATTEMPTS`` times. Here, a second watchdog stops a worker that reports no image for
+    ``PER_IMAGE_S`` seconds, and the remaining images go to a new worker.
 
     Parameters
     ----------
@@ -130,15 +131,20 @@ def render_meshes(jobs: list[RenderJob], *, width: int = 720, height: int = 540,
                          f"{len(jobs)} views ({'; '.join(failures)})")
 
 
-#: a child that finishes no image for this long is stopped (its first image includes start-up);
-#: the child's own per-image watchdog is a third of it
-PER_IMAGE_S = 90.0
+#: the worker kills a forked renderer that has not finished its image after this long (a normal
+#: image takes 0.5-3 s on a loaded 2-core machine; a stalled one never finishes) ...
+IMAGE_WATCHDOG_S = 12.0
+#: ... and tries each image this many times
+IMAGE_ATTEMPTS = 3
+#: a worker that reports no image for this long is stopped (its first image includes start-up)
+PER_IMAGE_S = IMAGE_ATTEMPTS * IMAGE_WATCHDOG_S + 30.0
 
 
 def _run_child(batch: list[RenderJob], tmp: Path, width: int, height: int,
                deadline: float) -> tuple[set[Path], str | None]:
     """Run one worker on ``batch``; returns (images finished, None | problem)."""
-    spec = {"width": int(width), "height": int(height), "per_image_s": PER_IMAGE_S / 3,
+    spec = {"width": int(width), "height": int(height), "per_image_s": IMAGE_WATCHDOG_S,
+            "attempts": IMAGE_ATTEMPTS,
             "jobs": [{"mesh": str(j.mesh), "out": str(j.out), "view": list(j.view),
                       "up": list(j.up), "fov_deg": j.fov_deg} for j in batch]}
     jobs_file = tmp / "jobs.json"

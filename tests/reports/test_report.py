@@ -108,7 +108,7 @@ def test_fallback_without_3d_says_so(fresh_sweep, no_3d):
     pdf = build_report(fresh_sweep)
     text = _flat(" ".join(_pages_text(pdf)))
     assert "3D views unavailable (3D rendering disabled by OCFN_REPORT_3D=0)" in text
-    assert "2D maps are shown instead" in text
+    assert "2D maps are shown alone where a view is missing" in text
     assert not list((fresh_sweep / "figures").glob("*_3d.png"))
     assert len(list((fresh_sweep / "figures").glob("deviation_*_2d.png"))) == 4
     assert _image_count(pdf) == 4 + 3  # the 2D maps, view, stereo, OCFN
