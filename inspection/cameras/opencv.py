@@ -88,8 +88,10 @@ class OpenCVCamera(CameraBase):
             raise CameraError(f"camera device {self.device!r} delivered no frame "
                               f"({self._timeout} tries)")
         if frame.ndim == 3:
-            if frame.shape[2] == 1:
+            if frame.shape[2] in (1, 2):  # mono, or raw YUYV whose first channel is Y
                 frame = frame[:, :, 0]
+            elif frame.shape[2] == 4:
+                frame = cv2.cvtColor(frame, cv2.COLOR_BGRA2GRAY)
             else:
                 frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         return to_mono(frame, bit_depth=self.bit_depth)
