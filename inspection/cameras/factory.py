@@ -10,7 +10,7 @@ from inspection.errors import CameraError
 
 #: keys each camera type accepts (besides ``type``)
 _KEYS: dict[str, tuple[str, ...]] = {
-    "virtual": ("scene", "seed", "exposure_ms", "gain", "focus_mm", "pose"),
+    "virtual": ("scene", "seed", "exposure_ms", "gain", "focus_mm", "pose", "vary"),
     "opencv": ("device", "exposure_ms", "gain", "average", "bit_depth"),
     "folder": ("path", "pattern", "loop"),
 }
@@ -57,6 +57,9 @@ def open_camera(spec: dict[str, Any], *, stage: Any = None,
         for key in ("exposure_ms", "gain", "focus_mm"):
             if key in options and not isinstance(options[key], int | float):
                 raise CameraError(f"[rig.camera] {key} must be a number, got {options[key]!r}")
+        if "vary" in options and not isinstance(options["vary"], dict):
+            raise CameraError(f"[rig.camera] vary must be a table of dotted keys, got "
+                              f"{options['vary']!r}")
         for key in ("seed", "pose"):
             if key in options and (isinstance(options[key], bool)
                                    or not isinstance(options[key], int)):

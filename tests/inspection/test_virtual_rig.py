@@ -341,3 +341,31 @@ def test_rendered_disparity_is_unbiased():
     assert ok.sum() > 200
     assert abs(np.median(shift[:, 0] - expected)) < 0.01
     assert abs(np.median(shift[:, 1])) < 0.01  # rectified: no vertical disparity
+
+
+def test_recipes_vary_a_scene_without_copying_it():
+    from inspection.cameras import open_camera
+
+    rig = open_camera({"type": "virtual", "scene": "inclined-sheet",
+                       "vary": {"sheet.rotation_deg": [0.0, 20.0, 0.0],
+                                "board.rotation_deg": [0.0, 20.0, 0.0],
+                                "lighting.ambient": 0.5, "seed": 9}})
+    assert rig.scene.object("sheet").rotation_deg == (0.0, 20.0, 0.0)
+    assert rig.scene.ambient == 0.5 and rig.scene.seed == 9
+    assert rig.identity()["vary"]["lighting.ambient"] == 0.5
+    moved = VirtualRig("resolution-target", vary={"panel.stage.depth_at_reference_mm": 230.0,
+                                                  "mount.stage.depth_at_reference_mm": 231.5})
+    truth = moved.ground_truth()
+    assert np.median(truth.depth_mm[truth.mask("panel")]) == pytest.approx(230.0, abs=0.05)
+    assert load_scene("cards").object("card-8").rotation_deg == (0.0, 0.0, 0.0)  # file intact
+
+
+@pytest.mark.parametrize("vary, match", [
+    ({"nothing.center_mm": [0, 0, 1]}, "vary key"),
+    ({"sheet": 1}, "vary key"),
+    ({"sheet.colour": "red"}, "unknown key"),
+    ({"sheet.size_mm": [10, -1]}, "> 0 mm"),
+])
+def test_bad_variations_are_rejected(vary, match):
+    with pytest.raises(CameraError, match=match):
+        load_scene("inclined-sheet", vary=vary)

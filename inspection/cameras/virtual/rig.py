@@ -44,18 +44,27 @@ class VirtualRig(CameraBase):
         Sensor parameters; the default is a 12-bit CMOS with 10.5 ke⁻ full well.
     pose : int, optional
         Calibration scenes: show this pose on every capture instead of stepping through them.
+    vary : dict, optional
+        Dotted-key changes to the scene (``{"sheet.rotation_deg": [0, 20, 0]}``), see
+        :func:`inspection.cameras.virtual.load_scene`.
     """
 
     def __init__(self, scene: str | Path | Scene = "resolution-target", *, stage: Any = None,
                  seed: int = 0, exposure_ms: float = 20.0, gain: float = 1.0,
                  focus_mm: float = 225.0, sensor: SensorModel | None = None,
-                 pose: int | None = None) -> None:
+                 pose: int | None = None, vary: dict[str, Any] | None = None) -> None:
         super().__init__()
         if not exposure_ms > 0:
             raise CameraError(f"exposure_ms must be > 0, got {exposure_ms}")
         if not gain > 0:
             raise CameraError(f"gain must be > 0, got {gain}")
-        self.scene = scene if isinstance(scene, Scene) else load_scene(scene)
+        if isinstance(scene, Scene):
+            if vary:
+                raise CameraError("vary applies to a scene name or file, not a Scene object")
+            self.scene = scene
+        else:
+            self.scene = load_scene(scene, vary=vary)
+        self.vary = dict(vary or {})
         if pose is not None and not 0 <= pose < len(self.scene.poses):
             raise CameraError(f"pose {pose} out of range: scene {self.scene.name!r} has "
                               f"{len(self.scene.poses)} poses")
@@ -97,9 +106,12 @@ class VirtualRig(CameraBase):
         return save_calibration(self.calibration, path)
 
     def identity(self) -> dict[str, Any]:
-        return {"type": "virtual", "scene": self.scene.name, "seed": self.seed,
-                "exposure_ms": self.exposure_ms, "gain": self.gain,
-                "focus_mm": self.geometry.focus_mm}
+        out = {"type": "virtual", "scene": self.scene.name, "seed": self.seed,
+               "exposure_ms": self.exposure_ms, "gain": self.gain,
+               "focus_mm": self.geometry.focus_mm}
+        if self.vary:
+            out["vary"] = dict(self.vary)
+        return out
 
     # -- rendering ------------------------------------------------------------------------
     def _view_rays(self, name: str) -> Rays:

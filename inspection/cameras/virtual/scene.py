@@ -25,6 +25,13 @@ A scene file (``inspection/scenes/<name>.toml``, or any path) holds::
 Texture kinds: ``paper`` (albedo, grain), ``noise`` (albedo, contrast, scale_mm), ``chessboard``
 (cols, rows, square_mm, margin_mm, speckle, speckle_mm), ``card`` (rank), ``text`` (text).
 Every kind takes ``texel_mm`` (sampling on the surface).
+
+A recipe varies a scene without copying it with ``vary`` (dotted keys, values replace the file's)::
+
+    [rig.camera.vary]
+    "sheet.rotation_deg" = [0.0, 20.0, 0.0]      # <object>.<key>[.<sub-key>]
+    "panel.stage.depth_at_reference_mm" = 230.0
+    "lighting.ambient" = 0.5                      # or lighting.<key>, seed
 """
 
 from __future__ import annotations
@@ -43,6 +50,9 @@ from inspection.errors import CameraError
 SCENE_NAMES = ("resolution-target", "cards", "inclined-sheet", "plaster-busts",
                "calibration-board")
 _SHAPES = ("rectangle", "ellipsoid")
+_OBJECT_KEYS = ("name", "label", "shape", "center_mm", "size_mm", "radii_mm", "rotation_deg",
+                "texture", "stage")
+_TOP_KEYS = ("name", "description", "seed", "lighting", "objects", "poses")
 _TEXTURES = ("paper", "noise", "chessboard", "card", "text")
 
 
@@ -128,6 +138,10 @@ def _parse_object(raw: Any, where: str) -> ObjectSpec:
     if not isinstance(name, str) or not name:
         raise CameraError(f"{where}.name: expected a non-empty string, got {name!r}")
     where = f"{where} ({name})"
+    unknown = sorted(set(raw) - set(_OBJECT_KEYS))
+    if unknown:
+        raise CameraError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: "
+                          f"{', '.join(_OBJECT_KEYS)}")
     shape = raw.get("shape", "rectangle")
     if shape not in _SHAPES:
         raise CameraError(f"{where}.shape: expected one of {_SHAPES}, got {shape!r}")
@@ -159,6 +173,10 @@ def parse_scene(data: dict[str, Any], *, source: str = "<scene>") -> Scene:
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise CameraError(f"{source}: 'name' must be a non-empty string, got {name!r}")
+    unknown = sorted(set(data) - set(_TOP_KEYS))
+    if unknown:
+        raise CameraError(f"{source}: unknown key(s) {', '.join(unknown)}; allowed: "
+                          f"{', '.join(_TOP_KEYS)}")
     raw_objects = data.get("objects")
     if not isinstance(raw_objects, list) or not raw_objects:
         raise CameraError(f"{source}: 'objects' must be a non-empty array of tables")
@@ -185,8 +203,40 @@ def parse_scene(data: dict[str, Any], *, source: str = "<scene>") -> Scene:
                  ambient, direction, tuple(poses), source)
 
 
-def load_scene(scene: str | Path) -> Scene:
-    """Load a bundled scene by name (``cards``...) or a scene file by path."""
+def apply_variations(data: dict[str, Any], vary: dict[str, Any], *, source: str
+                     ) -> dict[str, Any]:
+    """A copy of a scene table with ``vary``'s dotted keys set (see the module docstring)."""
+    import copy
+
+    out = copy.deepcopy(data)
+    objects = {o.get("name"): o for o in out.get("objects", []) if isinstance(o, dict)}
+    for key, value in vary.items():
+        parts = str(key).split(".")
+        if parts == ["seed"]:
+            out["seed"] = value
+            continue
+        if parts[0] == "lighting" and len(parts) == 2:
+            out.setdefault("lighting", {})[parts[1]] = value
+            continue
+        if parts[0] not in objects or len(parts) < 2:
+            raise CameraError(
+                f"{source}: vary key {key!r} must be seed, lighting.<key> or <object>.<key> "
+                f"with an object of the scene ({', '.join(map(str, objects))})")
+        target = objects[parts[0]]
+        for part in parts[1:-1]:
+            if not isinstance(target.get(part), dict):
+                target[part] = {}
+            target = target[part]
+        target[parts[-1]] = value
+    return out
+
+
+def load_scene(scene: str | Path, *, vary: dict[str, Any] | None = None) -> Scene:
+    """Load a bundled scene by name (``cards``...) or a scene file by path.
+
+    ``vary`` maps dotted keys to values that replace the file's (``"sheet.rotation_deg"``,
+    ``"lighting.ambient"``, ``"seed"``); the result is validated like the file itself.
+    """
     if isinstance(scene, str) and scene in SCENE_NAMES:
         ref = resources.files("inspection.scenes").joinpath(f"{scene}.toml")
         text, source = ref.read_text(encoding="utf-8"), f"scene {scene!r}"
@@ -202,4 +252,9 @@ def load_scene(scene: str | Path) -> Scene:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CameraError(f"{source}: not valid TOML: {exc}") from exc
+    if vary:
+        if not isinstance(vary, dict):
+            raise CameraError(f"{source}: vary must be a table, got {type(vary).__name__}")
+        data = apply_variations(data, vary, source=source)
+        source = f"{source} (varied)"
     return parse_scene(data, source=source)
