@@ -56,19 +56,24 @@ def describe(run_dir: Path, wall: float, *, show_steps: bool) -> None:
         print(f"| smallest resolved step (µm) | {response['smallest_resolved_step_um']} |")
         rep = response["repeatability_um"]
         print(f"| repeatability (µm) | {'n/a' if rep is None else f'{rep:.2f}'} |")
-        print("\n| spacing (µm) | pairs | resolved | fraction |\n| --- | --- | --- | --- |")
+        print(f"\ndecisive test: {response['test']}")
+        print("\n| spacing (µm) | pairs | resolved, Welch | resolved, paired |\n"
+              "| --- | --- | --- | --- |")
         for row in response["resolution_by_lag"]:
-            print(f"| {row['step_um']:.0f} | {row['pairs']} | {row['resolved']} | "
-                  f"{row['resolved_fraction']:.2f} |")
+            print(f"| {row['step_um']:.0f} | {row['pairs']} | {row['welch_resolved']} "
+                  f"({row['welch_resolved_fraction']:.2f}) | {row['paired_resolved']} "
+                  f"({row['paired_resolved_fraction']:.2f}) |")
         if show_steps:
             print("\n| step | commanded µm | measured µm | std µm | U (k=2) µm | truth µm | "
-                  "p | resolved |\n| --- | --- | --- | --- | --- | --- | --- | --- |")
+                  "p Welch | p paired | resolved |\n"
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
             for s in response["steps"]:
-                p = "" if s["p_value"] is None else f"{s['p_value']:.1e}"
+                p = "" if s["p_welch"] is None else f"{s['p_welch']:.1e}"
+                pp = "" if s["p_paired"] is None else f"{s['p_paired']:.1e}"
                 std = "" if s["std_um"] is None else f"{s['std_um']:.2f}"
                 truth = f"{s['truth_um']:.2f}" if "truth_um" in s else ""
                 print(f"| {s['index']} | {s['commanded_um']:.1f} | {s['measured_um']:.2f} | "
-                      f"{std} | {s['u_um']:.2f} | {truth} | {p} | {s['resolved']} |")
+                      f"{std} | {s['u_um']:.2f} | {truth} | {p} | {pp} | {s['resolved']} |")
     print(f"\nverdict: {analysis['verdict']}")
     for c in analysis["criteria"]:
         print(f"  {c['name']}: {c['measured']} {c['unit']} {c['comparison']} {c['limit']}: "

@@ -128,6 +128,7 @@ class SweepSpec:
     frames_per_step: int = 1
     regions: GridSpec = field(default_factory=GridSpec)
     measure_on: str = "fused"
+    test: str = "welch"
 
     def positions_mm(self) -> list[float]:
         """Commanded absolute positions, mm (rounded to the stage's 0.1 nm resolution)."""
@@ -496,7 +497,7 @@ def _ocfn(check: _Checker, data: dict) -> dict[str, Any]:
 def _sweep(check: _Checker, data: dict) -> SweepSpec | None:
     table = check.table(data, "sweep", "", required=True)
     check.unknown(table, "sweep", ("start_mm", "step_um", "count", "settle_s",
-                                   "frames_per_step", "regions", "measure_on"))
+                                   "frames_per_step", "regions", "measure_on", "test"))
     start = check.number(table, "start_mm", "sweep", required=True, lo=0.0)
     step = check.number(table, "step_um", "sweep", required=True, lo=0.0, lo_open=True)
     count = check.integer(table, "count", "sweep", required=True, lo=2, hi=100000)
@@ -525,7 +526,9 @@ def _sweep(check: _Checker, data: dict) -> SweepSpec | None:
         return None
     return SweepSpec(start_mm=start, step_um=step, count=count, settle_s=settle,
                      frames_per_step=frames, regions=grid,
-                     measure_on=_measure_on(check, table, "sweep"))
+                     measure_on=_measure_on(check, table, "sweep"),
+                     test=check.string(table, "test", "sweep", "welch",
+                                       choices=("welch", "paired")) or "welch")
 
 
 def _cards(check: _Checker, data: dict) -> CardSpec | None:

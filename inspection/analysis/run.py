@@ -60,7 +60,7 @@ def analyse(manifest: dict[str, Any], recipe: Recipe) -> dict[str, Any]:
                            "planes": []}
     values: dict[str, tuple[float | None, float | None]] = {}
     if isinstance(recipe.protocol, SweepSpec) and len(steps) >= 2:
-        response = sweep_response(steps)
+        response = sweep_response(steps, test=recipe.protocol.test)
         out["step_response"] = response
         values = stats.sweep_values(response)
     elif isinstance(recipe.protocol, CardSpec) and steps:
@@ -99,7 +99,7 @@ def analyse(manifest: dict[str, Any], recipe: Recipe) -> dict[str, Any]:
     return out
 
 
-def sweep_response(steps: list[dict[str, Any]]) -> dict[str, Any]:
+def sweep_response(steps: list[dict[str, Any]], *, test: str = "welch") -> dict[str, Any]:
     """The step response of a sweep's journal (regions in the order of the first step)."""
     names = [r["region"] for r in steps[0].get("regions", [])]
     commanded = np.array([s["commanded_mm"] * 1000.0 for s in steps])
@@ -123,7 +123,7 @@ def sweep_response(steps: list[dict[str, Any]]) -> dict[str, Any]:
         if per_frame.size:
             frames[k] = np.nanmean(per_frame, axis=0)
     response = stats.step_response(commanded, depth,
-                                   frame_depth_mm=frames if n_frames > 1 else None)
+                                   frame_depth_mm=frames if n_frames > 1 else None, test=test)
     if np.isfinite(truth).all():
         truth_um = (truth.mean(axis=1) - truth[0].mean()) * 1000.0
         for step, value in zip(response["steps"], truth_um, strict=True):

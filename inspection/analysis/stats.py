@@ -18,7 +18,10 @@ from inspection.recipe import Criterion
 
 K_COVERAGE = 2.0
 ALPHA = 0.01
-TEST_NAME = "one-sided Welch t-test on the per-region displacements, p < 0.01"
+TESTS = {
+    "welch": "one-sided Welch t-test on the per-region displacements, p < 0.01",
+    "paired": "one-sided paired t-test on each region's change between the two steps, p < 0.01",
+}
 UNCERTAINTY_STATEMENT = (
     "Expanded uncertainties (k = 2) combine the spread across regions (standard error of the "
     "mean over the regions) with the frame-to-frame repeatability at each step; the slope's "
@@ -29,7 +32,7 @@ UNCERTAINTY_STATEMENT = (
 
 def step_response(commanded_um: np.ndarray, region_depth_mm: np.ndarray, *,
                   frame_depth_mm: np.ndarray | None = None, alpha: float = ALPHA,
-                  max_lag: int = 3) -> dict[str, Any]:
+                  max_lag: int = 3, test: str = "welch") -> dict[str, Any]:
     """The paper's resolution test from per-region plane depths at each stage position.
 
     Parameters
@@ -44,6 +47,11 @@ def step_response(commanded_um: np.ndarray, region_depth_mm: np.ndarray, *,
         Significance level of the step test.
     max_lag : int
         Also test steps of 2 .. ``max_lag`` positions (what is resolved at 2x, 3x the step).
+    test : {"welch", "paired"}
+        Which test decides ``resolved``: Welch's t-test between the two steps' samples of
+        region displacements, or the paired t-test on each region's own change (the regions
+        are the same at both steps, so their fixed differences cancel). Both p-values are
+        reported either way (``p_welch``, ``p_paired``).
 
     Returns
     -------
@@ -58,6 +66,9 @@ def step_response(commanded_um: np.ndarray, region_depth_mm: np.ndarray, *,
     n_steps, n_regions = depth.shape
     if n_steps < 2 or n_regions < 2:
         raise ValueError(f"need at least 2 steps and 2 regions, got {n_steps} x {n_regions}")
+    if test not in TESTS:
+        raise ValueError(f"test must be one of {sorted(TESTS)}, got {test!r}")
+    pick = _paired_p if test == "paired" else _step_p
     # displacement of each region relative to the same region at the first position
     disp_um = (depth - depth[0]) * 1000.0
     rel_cmd = commanded_um - commanded_um[0]
@@ -88,8 +99,12 @@ def step_response(commanded_um: np.ndarray, region_depth_mm: np.ndarray, *,
     fit = _linear_fit(rel_cmd, mean_um)
     resolved: list[bool | None] = [None]
     p_values: list[float | None] = [None]
+    p_both: list[tuple[float | None, float | None]] = [(None, None)]
     for k in range(1, n_steps):
-        p = _step_p(disp_um[k - 1], disp_um[k], rel_cmd[k] - rel_cmd[k - 1])
+        move = rel_cmd[k] - rel_cmd[k - 1]
+        p_both.append((_step_p(disp_um[k - 1], disp_um[k], move),
+                       _paired_p(disp_um[k - 1], disp_um[k], move)))
+        p = pick(disp_um[k - 1], disp_um[k], move)
         p_values.append(p)
         resolved.append(None if p is None else bool(p < alpha))
     steps = []
@@ -101,24 +116,30 @@ def step_response(commanded_um: np.ndarray, region_depth_mm: np.ndarray, *,
             "residual_um": _f(mean_um[k] - (fit["slope"] * rel_cmd[k] + fit["offset_um"]))
             if fit["slope"] is not None else None,
             "resolved": resolved[k], "p_value": p_values[k],
+            "p_welch": p_both[k][0], "p_paired": p_both[k][1],
         })
     tested = [r for r in resolved[1:] if r is not None]
     resolved_steps = [abs(rel_cmd[k] - rel_cmd[k - 1]) for k in range(1, n_steps) if resolved[k]]
     by_lag = []
     for lag in range(1, min(max_lag, n_steps - 1) + 1):
-        results = []
-        for k in range(lag, n_steps):
-            p = _step_p(disp_um[k - lag], disp_um[k], rel_cmd[k] - rel_cmd[k - lag])
-            if p is not None:
-                results.append(p < alpha)
-        spacing = float(np.median(np.abs(rel_cmd[lag:] - rel_cmd[:-lag])))
-        by_lag.append({"lag": lag, "step_um": spacing, "pairs": len(results),
-                       "resolved": int(sum(results)),
-                       "resolved_fraction": _f(np.mean(results)) if results else None})
+        row: dict[str, Any] = {"lag": lag, "step_um": float(np.median(
+            np.abs(rel_cmd[lag:] - rel_cmd[:-lag])))}
+        for name, fn in (("", pick), ("welch_", _step_p), ("paired_", _paired_p)):
+            results = []
+            for k in range(lag, n_steps):
+                p = fn(disp_um[k - lag], disp_um[k], rel_cmd[k] - rel_cmd[k - lag])
+                if p is not None:
+                    results.append(p < alpha)
+            if not name:
+                row["pairs"] = len(results)
+            row[f"{name}resolved"] = int(sum(results))
+            row[f"{name}resolved_fraction"] = _f(np.mean(results)) if results else None
+        by_lag.append(row)
     return {
         "steps": steps,
         "fit": fit,
-        "test": TEST_NAME.replace("0.01", f"{alpha:g}"),
+        "test": TESTS[test].replace("0.01", f"{alpha:g}"),
+        "test_name": test,
         "all_resolved": bool(tested) and all(tested) and len(tested) == n_steps - 1,
         "resolved_count": int(sum(tested)),
         "tested_count": len(tested),
@@ -142,6 +163,19 @@ def _step_p(before: np.ndarray, after: np.ndarray, commanded_um: float) -> float
         return 0.0 if (diff > 0) == (commanded_um > 0) and diff != 0 else 1.0
     result = stats.ttest_ind(b, a, equal_var=False, alternative=alternative)
     return float(result.pvalue)
+
+
+def _paired_p(before: np.ndarray, after: np.ndarray, commanded_um: float) -> float | None:
+    """p-value that the regions moved in the commanded direction (paired t-test)."""
+    ok = np.isfinite(before) & np.isfinite(after)
+    if ok.sum() < 2 or commanded_um == 0:
+        return None
+    change = after[ok] - before[ok]
+    if np.std(change) == 0:
+        mean = float(np.mean(change))
+        return 0.0 if mean != 0 and (mean > 0) == (commanded_um > 0) else 1.0
+    alternative = "greater" if commanded_um > 0 else "less"
+    return float(stats.ttest_1samp(change, 0.0, alternative=alternative).pvalue)
 
 
 def _linear_fit(x: np.ndarray, y: np.ndarray) -> dict[str, Any]:
@@ -304,5 +338,5 @@ def _f(value: Any) -> float | None:
     return value if math.isfinite(value) else None
 
 
-__all__ = ["ALPHA", "K_COVERAGE", "UNCERTAINTY_STATEMENT", "card_table", "card_values",
+__all__ = ["ALPHA", "K_COVERAGE", "TESTS", "UNCERTAINTY_STATEMENT", "card_table", "card_values",
            "evaluate", "match_planes", "step_response", "sweep_values"]

@@ -128,3 +128,19 @@ def test_sweep_values_names_match_the_recipe_criteria(rng):
 
     commanded, depth = _sweep(rng, count=4)
     assert set(sweep_values(step_response(commanded, depth))) == set(CRITERIA["stage_sweep"])
+
+
+def test_paired_test_sees_small_steps_under_fixed_region_offsets(rng):
+    # each region keeps its own slowly drifting bias: the spread across regions is large, the
+    # change of each region between two steps is not
+    commanded = 10.0 * np.arange(12)
+    drift = np.cumsum(rng.normal(0.0, 0.004, size=(12, 16)), axis=0)
+    depth = 212.5 + commanded[:, None] / 1000.0 + drift + rng.normal(0, 0.001, (12, 16))
+    welch = step_response(commanded, depth)
+    paired = step_response(commanded, depth, test="paired")
+    assert paired["resolved_count"] > welch["resolved_count"]
+    assert paired["test_name"] == "paired" and "paired" in paired["test"]
+    assert welch["steps"][3]["p_paired"] == paired["steps"][3]["p_value"]
+    assert welch["resolution_by_lag"][0]["paired_resolved"] == paired["resolved_count"]
+    with pytest.raises(ValueError, match="test must be one of"):
+        step_response(commanded, depth, test="z")
