@@ -28,6 +28,8 @@ __all__ = ["PlaneRegion", "estimate_noise_mm", "segment_planes"]
 #: a region is planar when its RMS residual is at most this fraction of the tolerance (points
 #: spread evenly over ±tolerance give 0.58); choose tolerance_mm >= 3.5 × the depth noise
 _PLANAR_RMS = 0.35
+#: RANSAC draws the three points of a hypothesis within this many (working-grid) pixels
+_LOCAL_RADIUS_PX = 12
 
 
 @dataclass(frozen=True)
@@ -44,13 +46,32 @@ class PlaneRegion:
         return int(np.count_nonzero(self.mask))
 
 
-def _ransac_plane(
-    points: np.ndarray, tolerance: float, rng: np.random.Generator, hypotheses: int
-) -> np.ndarray | None:
-    """Best plane ``(n, d)`` with ``n·p = d`` over ``points`` (S, 3), refined on its inliers."""
-    count = points.shape[0]
-    picks = rng.integers(0, count, size=(hypotheses, 3))
-    p0, p1, p2 = points[picks[:, 0]], points[picks[:, 1]], points[picks[:, 2]]
+def _local_triplets(
+    remaining: np.ndarray, candidates: np.ndarray, rng: np.random.Generator, count: int, radius: int
+) -> np.ndarray:
+    """``count`` pixel triplets (flat indices) of ``remaining``, each within ``radius`` px.
+
+    Three points drawn close together usually lie on one surface, so a narrow strip of a card
+    gets hypotheses as often as a wide background does (NAPSAC-style sampling).
+    """
+    height, width = remaining.shape
+    base = rng.choice(candidates, size=count)
+    row, col = np.divmod(base, width)
+    offsets = rng.integers(-radius, radius + 1, size=(count, 2, 2))
+    rows = np.clip(row[:, None] + offsets[..., 0], 0, height - 1)
+    cols = np.clip(col[:, None] + offsets[..., 1], 0, width - 1)
+    others = rows * width + cols
+    usable = remaining.ravel()[others].all(axis=1) & (others != base[:, None]).all(axis=1)
+    usable &= others[:, 0] != others[:, 1]
+    return np.column_stack([base, others])[usable]
+
+
+def _ransac_plane(points: np.ndarray, triplets: np.ndarray, tolerance: float) -> np.ndarray | None:
+    """Best plane ``(n, d)`` (``n·p = d``) through one of ``triplets`` (K, 3, 3), scored on
+    ``points`` (S, 3) and refined on its inliers."""
+    if triplets.shape[0] == 0:
+        return None
+    p0, p1, p2 = triplets[:, 0], triplets[:, 1], triplets[:, 2]
     normals = np.cross(p1 - p0, p2 - p0)
     lengths = np.linalg.norm(normals, axis=1)
     usable = lengths > 1e-9
@@ -189,7 +210,9 @@ def segment_planes(
         if candidates.size < min_small:
             break
         chosen = rng.choice(candidates, size=min(sample, candidates.size), replace=False)
-        plane = _ransac_plane(cloud.reshape(-1, 3)[chosen], tolerance_mm, rng, hypotheses)
+        flat_cloud = cloud.reshape(-1, 3)
+        picks = _local_triplets(remaining, candidates, rng, hypotheses, radius=_LOCAL_RADIUS_PX)
+        plane = _ransac_plane(flat_cloud[chosen], flat_cloud[picks], tolerance_mm)
         if plane is None:
             break
         distance = np.abs(cloud @ plane[:3] - plane[3])
