@@ -69,7 +69,7 @@ def _first_page(run: RunFolder, operator: str, outcome: RenderOutcome) -> list:
     for c in run.analysis["criteria"]:
         rows.append([c.get("name"), c.get("description") or "", _measured_text(c),
                      _limit_text(c), fmt(c.get("margin")), c.get("status")])
-    widths = [28 * mm, 52 * mm, 34 * mm, 28 * mm, 18 * mm, 18 * mm]
+    widths = [28 * mm, 44 * mm, 42 * mm, 28 * mm, 18 * mm, 18 * mm]
     story.append(grid_table(rows, widths=widths, status_column=5))
     stage = m.get("stage") if isinstance(m.get("stage"), dict) else {}
     camera = m.get("camera") if isinstance(m.get("camera"), dict) else {}
