@@ -161,3 +161,16 @@ def test_cards_the_analysis_did_not_find(tmp_path, no_3d):
     (run / "analysis.json").write_text(json.dumps(analysis))
     text = _flat(" ".join(_pages_text(build_report(run))))
     assert "Card 10: no plane matched this card." in text and "not measured" in text
+
+
+def test_an_interrupted_run_is_reported_as_incomplete(fresh_sweep, no_3d):
+    manifest = json.loads((fresh_sweep / "manifest.json").read_text())
+    manifest.update(status="interrupted", error="stage limit switch", ended_utc=None)
+    (fresh_sweep / "manifest.json").write_text(json.dumps(manifest))
+    analysis = json.loads((fresh_sweep / "analysis.json").read_text())
+    analysis["verdict"] = "INCOMPLETE"
+    (fresh_sweep / "analysis.json").write_text(json.dumps(analysis))
+    first = _flat(_pages_text(build_report(fresh_sweep))[0])
+    assert "INCOMPLETE" in first
+    assert "interrupted (stage limit switch)" in first
+    assert "Note: run status is 'interrupted', not 'completed'" in first
