@@ -43,10 +43,14 @@ def _depth_range(text: str) -> tuple[float, float]:
     return near, far
 
 
+#: ``ocfn.fusion.FUSION_MODES`` and ``DEFAULT_FUSION``, repeated here so that building the parser
+#: imports neither NumPy nor OpenCV (a test keeps them equal)
+FUSION_MODES = ("paper", "inverse", "robust")
+DEFAULT_FUSION = "robust"
+
+
 def register(subparsers) -> None:
     """Add the ``depth`` sub-command to the ``ocfn`` dispatcher."""
-    from ocfn.fusion import DEFAULT_FUSION, FUSION_MODES
-
     parser = subparsers.add_parser(
         "depth",
         help="depth maps from a raw frame (or a rectified pair) and a calibration",
