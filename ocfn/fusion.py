@@ -62,7 +62,7 @@ GAUSSIAN_SIGMA = 0.3 * ((GAUSSIAN_KSIZE - 1) * 0.5 - 1) + 0.8
 _HUBER_K = 1.345
 _IRLS_ITERATIONS = 8
 #: the robust fit uses at most this many stereo pixels (an even, deterministic subsample)
-_ROBUST_MAX_POINTS = 1 << 16
+_ROBUST_MAX_POINTS = 1 << 15
 
 
 @dataclass(frozen=True)
