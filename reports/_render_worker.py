@@ -78,8 +78,8 @@ def _render_forked(jobs: dict) -> int:
     """
     import open3d  # noqa: F401 - imported once here, inherited by every child
 
-    per_image_s = float(jobs.get("per_image_s", 12.0))
-    attempts = int(jobs.get("attempts", 3))
+    per_image_s = float(jobs.get("per_image_s", 30.0))
+    attempts = int(jobs.get("attempts", 2))
     failed = 0
     for job in jobs["jobs"]:
         single = {"width": jobs["width"], "height": jobs["height"], "jobs": [job]}

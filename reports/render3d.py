@@ -70,11 +70,12 @@ def render_meshes(jobs: list[RenderJob], *, width: int = 720, height: int = 540,
     """Render every job's mesh to its PNG in a child process.
 
     With Mesa's CPU driver on a loaded machine, Filament now and then stalls inside a frame and
-    never returns (seen in a long-lived renderer after a few images, and in about one fresh
-    process in fifteen). So the child (:mod:`reports._render_worker`) imports Open3D once and
-    forks a fresh process per image, killed after ``IMAGE_WATCHDOG_S`` and tried up to
-    ``IMAGE_ATTEMPTS`` times. Here, a second watchdog stops a worker that reports no image for
-    ``PER_IMAGE_S`` seconds, and the remaining images go to a new worker.
+    never returns (seen in a long-lived renderer after a few images); in a fresh process it has
+    always finished, if sometimes only after 10 s or more. So the child
+    (:mod:`reports._render_worker`) imports Open3D once and forks a fresh process per image,
+    killed after ``IMAGE_WATCHDOG_S`` and tried up to ``IMAGE_ATTEMPTS`` times. Here, a second
+    watchdog stops a worker that reports no image for ``PER_IMAGE_S`` seconds, and the remaining
+    images go to a new worker.
 
     Parameters
     ----------
@@ -131,11 +132,12 @@ def render_meshes(jobs: list[RenderJob], *, width: int = 720, height: int = 540,
                          f"{len(jobs)} views ({'; '.join(failures)})")
 
 
-#: the worker kills a forked renderer that has not finished its image after this long (a normal
-#: image takes 0.5-3 s on a loaded 2-core machine; a stalled one never finishes) ...
-IMAGE_WATCHDOG_S = 12.0
+#: the worker kills a forked renderer that has not finished its image after this long (a report
+#: view takes 0.5-3 s on a loaded 2-core machine, but Filament's frame time on llvmpipe varies a
+#: lot with the scene: a lit 600-vertex mesh took 8-13 s per frame; a stalled one never ends) ...
+IMAGE_WATCHDOG_S = 30.0
 #: ... and tries each image this many times
-IMAGE_ATTEMPTS = 3
+IMAGE_ATTEMPTS = 2
 #: a worker that reports no image for this long is stopped (its first image includes start-up)
 PER_IMAGE_S = IMAGE_ATTEMPTS * IMAGE_WATCHDOG_S + 30.0
 
