@@ -44,6 +44,11 @@ def describe(run_dir: Path, wall: float, *, show_steps: bool) -> None:
     print(f"| per step, median (s) | {statistics.median(elapsed):.2f} |")
     print(f"| pipeline per frame, median (s) | {statistics.median(pipeline):.2f} |")
     print(f"| overhead outside the steps (s) | {wall - sum(elapsed):.1f} |")
+    phases = sorted({k for s in steps for k in s.get("phase_s", {})})
+    for phase in phases:
+        values = [s.get("phase_s", {}).get(phase, 0.0) for s in steps]
+        label = "analyse incl. pipeline" if phase == "analyse" else phase
+        print(f"| per step in {label}, median (s) | {statistics.median(values):.2f} |")
     response = analysis.get("step_response")
     if response:
         fit = response["fit"]

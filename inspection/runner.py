@@ -56,6 +56,8 @@ class RunContext:
     position: dict[str, float | None] = field(default_factory=dict)
     entry: dict[str, Any] = field(default_factory=dict)
     step_started: float = 0.0
+    #: seconds spent in each kind of message during the current step
+    phases: dict[str, float] = field(default_factory=dict)
 
 
 class Runner:
@@ -83,7 +85,10 @@ class Runner:
             if handler is None:
                 raise RunError(f"the runner has no handler for plan message "
                                f"{type(message).__name__} ({message!r})")
+            start = time.perf_counter()
             handler(message)
+            name = type(message).__name__.lower()
+            self.ctx.phases[name] = self.ctx.phases.get(name, 0.0) + time.perf_counter() - start
 
     # --- handlers -------------------------------------------------------------------------------
     def home(self, message: Home) -> None:
@@ -113,7 +118,9 @@ class Runner:
         pipeline = ctx.pipeline
         if pipeline is None:
             from ocfn.pipeline import run_pipeline as pipeline
+        start = time.perf_counter()
         results = [pipeline(c.frame, ctx.calibration, ctx.options) for c in ctx.captures]
+        ctx.phases["pipeline"] = time.perf_counter() - start
         first = results[0]
         store = ctx.store
         entry = ctx.entry
@@ -163,6 +170,7 @@ class Runner:
                  **ctx.entry}
         entry["capture"] = [dict(_metadata(c)) for c in ctx.captures]
         entry["elapsed_s"] = round(time.perf_counter() - ctx.step_started, 3)
+        entry["phase_s"] = {k: round(v, 3) for k, v in ctx.phases.items()}
         ctx.store.journal(entry)
         if ctx.progress is not None:
             ctx.progress.update(1)
@@ -180,6 +188,7 @@ class Runner:
 
     def _begin(self, step: int | None) -> None:
         self.ctx.captures, self.ctx.frame_paths, self.ctx.entry = [], [], {}
+        self.ctx.phases = {}
         self.ctx.step_started = time.perf_counter()
         if self.ctx.progress is not None and step is not None:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
