@@ -58,6 +58,7 @@ class RunContext:
     step_started: float = 0.0
     #: seconds spent in each kind of message during the current step
     phases: dict[str, float] = field(default_factory=dict)
+    current_step: int | None = None
 
 
 class Runner:
@@ -104,7 +105,7 @@ class Runner:
         time.sleep(message.seconds)
 
     def capture(self, message: Capture) -> None:
-        if not self.ctx.captures and not self.ctx.entry:
+        if self.ctx.current_step != message.step:  # a step without a move starts here
             self._begin(message.step)
         captured = seeded_capture(self.ctx.camera, message.seed, pose=message.pose)
         path = self.ctx.store.write_frame(message.step, message.frame, captured.frame)
@@ -177,6 +178,7 @@ class Runner:
         if ctx.verbose:
             ctx.log(step_line(entry, total=ctx.store.manifest.get("planned_steps")))
         ctx.captures, ctx.frame_paths, ctx.entry, ctx.position = [], [], {}, {}
+        ctx.current_step = None
 
     def summarise(self, message: Summarise) -> None:
         from inspection.analysis.run import write_analysis
@@ -189,6 +191,7 @@ class Runner:
     def _begin(self, step: int | None) -> None:
         self.ctx.captures, self.ctx.frame_paths, self.ctx.entry = [], [], {}
         self.ctx.phases = {}
+        self.ctx.current_step = step
         self.ctx.step_started = time.perf_counter()
         if self.ctx.progress is not None and step is not None:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)

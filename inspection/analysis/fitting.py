@@ -20,6 +20,31 @@ import warnings
 import numpy as np
 
 
+def crop_to_region(depth: np.ndarray, region, P1: np.ndarray):
+    """The smallest crop of ``depth`` holding ``region``, the region in it, and its ``P1``.
+
+    A plane fitted to the crop through the shifted projection is the same plane (the same 3D
+    points), at a fraction of the cost of masking the whole map.
+    """
+    if isinstance(region, np.ndarray):
+        ys, xs = np.nonzero(region)
+        if xs.size == 0:
+            return depth, region, P1
+        x, y = int(xs.min()), int(ys.min())
+        w, h = int(xs.max()) - x + 1, int(ys.max()) - y + 1
+        inner = region[y:y + h, x:x + w]
+    else:
+        x, y, w, h = (int(round(float(v))) for v in region)
+        if x < 0 or y < 0 or w <= 0 or h <= 0 or x + w > depth.shape[1] \
+                or y + h > depth.shape[0]:
+            return depth, region, P1  # let fit_plane report the bad box
+        inner = (0, 0, w, h)
+    shifted = np.array(P1, dtype=np.float64)
+    shifted[0, 2] -= x
+    shifted[1, 2] -= y
+    return depth[y:y + h, x:x + w], inner, shifted
+
+
 def trimmed_plane_fit(depth: np.ndarray, region, *, P1: np.ndarray, robust: bool = True,
                       trim_sigma: float = 3.0, iterations: int = 4):
     """A plane fit to the inliers of a region (trimmed least squares around the mode).
@@ -40,13 +65,15 @@ def trimmed_plane_fit(depth: np.ndarray, region, *, P1: np.ndarray, robust: bool
     Returns
     -------
     ocfn.measure.PlaneFit
-        The fit on the final inliers (``n_px`` counts them).
+        The fit on the final inliers (``n_px`` counts them), computed on the region's crop
+        (:func:`crop_to_region`): ``center_px`` and ``residual_um`` refer to the crop.
     """
     from ocfn.errors import FrameError
     from ocfn.measure import back_project, fit_plane, region_mask
 
     if trim_sigma < 0:
         raise ValueError(f"trim_sigma must be >= 0, got {trim_sigma}")
+    depth, region, P1 = crop_to_region(np.asarray(depth), region, P1)
     if trim_sigma == 0:
         return fit_plane(depth, region, P1=P1, robust=robust)
     mask = region_mask(depth.shape, region) & np.isfinite(depth)
@@ -180,5 +207,5 @@ def find_layers(depth: np.ndarray, *, bin_mm: float = 0.25, smooth_bins: float =
     return layers
 
 
-__all__ = ["block_median", "find_layers", "find_planes", "scaled_projection",
+__all__ = ["block_median", "crop_to_region", "find_layers", "find_planes", "scaled_projection",
            "trimmed_plane_fit"]

@@ -60,3 +60,26 @@ def test_find_layers_separates_frontal_objects(rng):
     x, y, w, h = near["bbox"]
     assert (x, y) == (10, 10) and w == 80 and h == 60
     assert find_layers(np.full((8, 8), np.nan, np.float32)) == []
+
+
+def test_a_crop_gives_the_same_plane(rng):
+    from inspection.analysis.fitting import crop_to_region
+    from ocfn.measure import fit_plane
+
+    v, u = np.mgrid[0:H, 0:W]
+    depth = (240.0 + 0.02 * (u - W / 2) + 0.01 * v + rng.normal(0, 0.01, (H, W)))
+    depth = depth.astype(np.float32)
+    box = (30, 20, 50, 40)
+    full = fit_plane(depth, box, P1=P1)
+    crop, inner, shifted = crop_to_region(depth, box, P1)
+    part = fit_plane(crop, inner, P1=shifted)
+    assert crop.shape == (40, 50) and inner == (0, 0, 50, 40)
+    assert part.center_depth_mm == pytest.approx(full.center_depth_mm, abs=1e-9)
+    assert part.tilt_x_deg == pytest.approx(full.tilt_x_deg, abs=1e-9)
+    mask = np.zeros((H, W), bool)
+    mask[50:90, 100:130] = True
+    mask[60, 100] = False
+    crop, inner, shifted = crop_to_region(depth, mask, P1)
+    assert inner.shape == (40, 30) and not inner[10, 0]
+    assert fit_plane(crop, inner, P1=shifted).center_depth_mm == pytest.approx(
+        fit_plane(depth, mask, P1=P1).center_depth_mm, abs=1e-9)

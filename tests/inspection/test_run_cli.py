@@ -141,3 +141,22 @@ def test_killed_sweeps_resume_to_the_same_results(tmp_path):
     fa = json.loads((ref_dir / "analysis.json").read_text())["step_response"]["fit"]
     fb = json.loads((run_dir / "analysis.json").read_text())["step_response"]["fit"]
     assert fa == fb
+
+
+@pytest.mark.slow
+def test_card_depth_recipe_end_to_end(tmp_path, capsys):
+    pytest.importorskip("ocfn.pipeline")
+    status = main(["run", str(ROOT / "recipes" / "card-depth.toml"), "--no-report", "--out",
+                   str(tmp_path)])
+    out = capsys.readouterr().out
+    assert status == 0, out
+    (run_dir,) = tmp_path.iterdir()
+    analysis = json.loads((run_dir / "analysis.json").read_text())
+    cards = analysis["cards"]
+    assert [c["label"] for c in cards] == ["8", "9", "10", "J", "Q", "K"]
+    assert all(c["status"] == "PASS" for c in cards)  # within the paper's 1 %
+    assert max(abs(c["truth_error_pct"]) for c in cards) < 0.5
+    for card in cards:
+        assert (run_dir / card["mask"]).is_file()
+    table = pd.read_csv(run_dir / "results.csv")
+    assert set(table["region"]) == {f"card-{c['label']}" for c in cards}
