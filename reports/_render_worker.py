@@ -18,6 +18,17 @@ import sys
 import time
 from pathlib import Path
 
+#: Filament on Mesa's llvmpipe takes 10 s to minutes per frame for a mesh of a few hundred to a
+#: thousand vertices, and well under a second for ten thousand; small meshes are subdivided
+#: (midpoint, which keeps their shape and colours exactly) up to this many vertices
+MIN_VERTICES = 8000
+
+
+def _big_enough(mesh):
+    while 0 < len(mesh.vertices) < MIN_VERTICES:
+        mesh = mesh.subdivide_midpoint(number_of_iterations=1)
+    return mesh
+
 
 def _render(jobs: dict) -> int:
     import cv2
@@ -36,14 +47,15 @@ def _render(jobs: dict) -> int:
             mesh = o3d.io.read_triangle_mesh(job["mesh"])
             if len(mesh.triangles) == 0:
                 raise RuntimeError(f"{job['mesh']}: no triangles to render")
-            mesh.compute_vertex_normals()
-            geometry = mesh
+            geometry = _big_enough(mesh)
+            geometry.compute_vertex_normals()
         else:  # the probe's triangle
             geometry = o3d.geometry.TriangleMesh(
                 o3d.utility.Vector3dVector(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)),
                 o3d.utility.Vector3iVector(np.array([[0, 1, 2]], np.int32)),
             )
             geometry.paint_uniform_color([0.2, 0.6, 0.3])
+            geometry = _big_enough(geometry)
             geometry.compute_vertex_normals()
         renderer.scene.clear_geometry()
         renderer.scene.add_geometry("surface", geometry, material)
@@ -108,11 +120,12 @@ def _render_forked(jobs: dict) -> int:
             if status is None:
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
-                print(f"{job['out']}: stalled (attempt {attempt})", file=sys.stderr, flush=True)
+                print(f"{Path(job['out']).name}: stalled (attempt {attempt})", file=sys.stderr,
+                      flush=True)
                 continue
             if status == 0 and Path(job["out"]).is_file():
                 break
-            print(f"{job['out']}: render failed with status {status}", file=sys.stderr)
+            print(f"{Path(job['out']).name}: render failed with status {status}", file=sys.stderr)
             break
         else:
             failed += 1

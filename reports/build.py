@@ -245,14 +245,24 @@ def _truth_table(comparison: Any) -> list:
     if not isinstance(comparison, dict) or not comparison:
         return []
     rows: list[list[Any]] = [["depth map", "coverage (%)", "RMSE (mm)", "mean error (mm)",
-                              "median |error| (mm)", "pixels"]]
-    for name, values in comparison.items():
-        if not isinstance(values, dict):
+                              "median |error| (mm)", "within 1 % (%)", "pixels"]]
+
+    def percent(value: Any) -> str:
+        return fmt(None if value is None else 100.0 * float(value), 4)
+
+    entries = [(name, values) for name, values in comparison.items() if name != "by_object"]
+    by_object = comparison.get("by_object")
+    if isinstance(by_object, dict):
+        for obj, maps in by_object.items():
+            if isinstance(maps, dict):
+                entries += [(f"{obj}: {name}", values) for name, values in maps.items()]
+    for name, values in entries:
+        if not isinstance(values, dict) or "rmse_mm" not in values:
             continue
-        coverage = values.get("coverage")
-        rows.append([name, fmt(None if coverage is None else 100.0 * coverage, 4),
-                     fmt(values.get("rmse_mm"), 4), fmt(values.get("mean_error_mm"), 4),
-                     fmt(values.get("median_abs_error_mm"), 4), fmt(values.get("n_px"))])
+        rows.append([name, percent(values.get("coverage")), fmt(values.get("rmse_mm"), 4),
+                     fmt(values.get("mean_error_mm"), 4),
+                     fmt(values.get("median_abs_error_mm"), 4),
+                     percent(values.get("within_1pct")), fmt(values.get("n_px"))])
     if len(rows) == 1:
         return []
     return [paragraph("Against the ground truth (analysis.json, virtual rig)", "h2"),

@@ -14,11 +14,11 @@ from reports.render3d import RenderJob, probe_renderer, render_meshes
 
 @pytest.fixture
 def mesh(tmp_path):
-    # the size of a report's relief (~17 000 vertices): Filament on llvmpipe renders such a lit
-    # mesh in about 0.5 s, while a lit mesh of a few hundred vertices takes ~10 s per frame
-    v, u = np.mgrid[0:120, 0:140].astype(np.float32)
-    points = np.stack([u, -v, 8 * np.sin(u / 20)], axis=-1)
-    colors = np.zeros((120, 140, 3), np.uint8)
+    # 600 vertices: unless the worker subdivides it, Filament on llvmpipe takes 10 s or more per
+    # frame for a mesh this small, and the watchdog gives up on it
+    v, u = np.mgrid[0:20, 0:30].astype(np.float32)
+    points = np.stack([u, -v, 2 * np.sin(u / 5)], axis=-1)
+    colors = np.zeros((20, 30, 3), np.uint8)
     colors[..., 1] = 180
     vertices, vcolors, faces = grid_mesh(points, colors)
     return write_ply(tmp_path / "wave.ply", vertices, vcolors, faces=faces)
