@@ -33,10 +33,7 @@ from reports.render3d import render_meshes  # noqa: E402
 
 
 def _fresh_copy(run: Path, scratch: Path) -> Path:
-    target = scratch / f"copy{time.perf_counter_ns()}" / run.name
-    shutil.copytree(run, target, ignore=shutil.ignore_patterns("report.pdf", "figures",
-                                                               "clouds"))
-    return target
+    return runfolder.copy_run(run, scratch / f"copy{time.perf_counter_ns()}")
 
 
 def _timed(function) -> float:

@@ -6,7 +6,6 @@ each run folder is built once per session; tests that change a folder work on a 
 
 from __future__ import annotations
 
-import shutil
 import sys
 from pathlib import Path
 
@@ -54,11 +53,3 @@ def fresh_sweep(tmp_path) -> Path:
 def no_3d(monkeypatch) -> None:
     """Switch the Open3D views off for one test (the fallback path)."""
     monkeypatch.setenv("OCFN_REPORT_3D", "0")
-
-
-def copy_run(run: Path, destination: Path) -> Path:
-    """Copy a run folder without its report outputs."""
-    target = destination / run.name
-    shutil.copytree(run, target, ignore=shutil.ignore_patterns("report.pdf", "figures",
-                                                               "clouds"))
-    return target

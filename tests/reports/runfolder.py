@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -370,3 +371,11 @@ def make_card_run(root: Path, *, size=(192, 128), seed: int = 2, noise_um: float
     _write_json(run / "manifest.json", _manifest(run_id, name, "card_depth", run, manifest_steps,
                                                  "cards"))
     return run
+
+
+def copy_run(run: Path, destination: Path) -> Path:
+    """Copy a run folder without its report outputs (report.pdf, figures/, clouds/)."""
+    target = Path(destination) / run.name
+    shutil.copytree(run, target, ignore=shutil.ignore_patterns("report.pdf", "figures",
+                                                               "clouds"))
+    return target

@@ -11,7 +11,7 @@ import open3d as o3d
 import pypdf
 import pypdfium2
 import pytest
-from conftest import copy_run
+from runfolder import copy_run
 
 from inspection.cli import main as ocfn_main
 from reports import ReportError, build_report
