@@ -11,7 +11,10 @@ coverage (share of the region with a stereo depth), stereo median error and RMSE
 inclined sheet the tilt of a plane fitted to the fused depth is compared with the truth's.
 
     python benchmarks/rig_depth.py [--seed 1] [--mono guided] [--calibration rig|fitted]
-                                   [--save-images DIR]
+                                   [--on-reject nan|keep] [--no-verify] [--save-images DIR]
+
+``--on-reject keep --no-verify`` reproduces the pipeline before match verification and with the
+refinement's rejected pixels keeping their SGBM values (the numbers before those fixes).
 
 ``--save-images`` writes ``DIR/<scene>_depth.png``: the rectified left view, the true depth
 and the fused depth (same colour scale, NaN black), 4× smaller.
@@ -89,6 +92,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mono", default="guided")
     parser.add_argument("--fusion", default=None, help="fusion mode (default: the pipeline's)")
     parser.add_argument("--calibration", choices=("rig", "fitted"), default="rig")
+    parser.add_argument("--on-reject", choices=("nan", "keep"), default=None,
+                        help="what pixels the refinement rejects get (default: the pipeline's)")
+    parser.add_argument("--no-verify", action="store_true", help="skip the match verification")
     parser.add_argument("--erode", type=int, default=3, help="px removed around each region")
     parser.add_argument("--scenes", nargs="*", default=list(SCENES))
     parser.add_argument("--save-images", type=Path, default=None, metavar="DIR")
@@ -97,11 +103,13 @@ def main(argv: list[str] | None = None) -> int:
     from inspection.cameras import VirtualRig
     from ocfn.measure import fit_plane
     from ocfn.pipeline import PipelineOptions, run_pipeline
+    from ocfn.refine import RefineParams
 
     calibration = fitted_calibration(args.seed) if args.calibration == "fitted" else None
     kernel = np.ones((2 * args.erode + 1, 2 * args.erode + 1), np.uint8)
     print(f"calibration: {args.calibration}; mono: {args.mono}; seed {args.seed}; regions eroded"
-          f" by {args.erode} px\n")
+          f" by {args.erode} px; on_reject {args.on_reject or 'default'}; verify "
+          f"{'off' if args.no_verify else 'on'}\n")
     print("| scene | region | truth mm | fused median err mm | err % | fused RMSE mm "
           "| fused within 1 % | stereo coverage % | stereo median err mm | stereo RMSE mm |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -113,6 +121,10 @@ def main(argv: list[str] | None = None) -> int:
         options = {"mono": args.mono, "depth_range_mm": depth_range}
         if args.fusion:
             options["fusion"] = args.fusion
+        if args.on_reject:
+            options["refinement"] = RefineParams(on_reject=args.on_reject)
+        if args.no_verify:
+            options["verify"] = None
         t0 = time.perf_counter()
         result = run_pipeline(cap.frame, calibration or rig.calibration,
                               PipelineOptions(**options))

@@ -10,6 +10,9 @@ Stages (each timed with ``time.perf_counter``, reported in ``DepthResult.timings
     the working depth range (:mod:`ocfn.stereo`);
 ``refine``
     unbiased sub-pixel refinement (:mod:`ocfn.refine`, when ``options.refine``);
+``verify``
+    matches that are not distinct from nearby shifts along the epipolar line (noise on a plain
+    surface, horizontal edges) dropped (:mod:`ocfn.verify`, unless ``options.verify`` is None);
 ``clean``
     connected components of the valid disparity smaller than ``min_region_px`` dropped;
 ``depth``
@@ -40,6 +43,7 @@ from ocfn.mono import load_mono
 from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
 from ocfn.refine import RefineParams, refine_disparity
 from ocfn.stereo import StereoParams, compute_disparity, disparity_range
+from ocfn.verify import VerifyParams, distinct_matches
 
 __all__ = ["PipelineOptions", "DepthResult", "run_pipeline", "run_pipeline_rectified"]
 
@@ -66,6 +70,8 @@ class PipelineOptions:
         Run the unbiased sub-pixel refinement.
     stereo, refinement : StereoParams, RefineParams
         Settings of the matcher and of the refinement.
+    verify : VerifyParams or None
+        Settings of the match verification (:mod:`ocfn.verify`); None skips it.
     """
 
     mono: str = "guided"
@@ -75,6 +81,7 @@ class PipelineOptions:
     refine: bool = True
     stereo: StereoParams = field(default_factory=StereoParams)
     refinement: RefineParams = field(default_factory=RefineParams)
+    verify: VerifyParams | None = field(default_factory=VerifyParams)
 
     def __post_init__(self) -> None:
         if not isinstance(self.mono, str) or not self.mono:
@@ -280,6 +287,9 @@ def _run(
     if options.refine:
         disparity = refine_disparity(left, right, disparity, options.refinement)
     t = lap("refine", t)
+    if options.verify is not None:
+        disparity = distinct_matches(left, right, disparity, options.verify)
+    t = lap("verify", t)
     disparity = remove_small_regions(disparity, min_region_px=options.min_region_px)
     t = lap("clean", t)
     stereo_depth = depth_from_disparity(disparity, geometry)

@@ -31,8 +31,10 @@ unbiased, each measured in ``benchmarks/subpixel_bias.py``:
 Pixels without an SGBM disparity stay NaN (the left-right mask is kept). Windows that straddle a
 depth edge (start disparities spread by more than ``max_spread``) are not refined and do not
 pull their neighbours; those pixels, and pixels whose estimate moves by more than ``max_change``
-px, whose window has no texture or whose match leaves the right view, keep their SGBM value
-(``on_reject="keep"``, the default) or become NaN (``"nan"``).
+px, whose window has no texture or whose match leaves the right view, become NaN
+(``on_reject="nan"``, the default) or keep their SGBM value (``"keep"``). Keeping them mixes
+pixel-locked SGBM values into every region mean (a sweep slope off by several per cent) and keeps
+the gross mismatches SGBM makes on plain surfaces, which the refinement would have caught.
 """
 
 from __future__ import annotations
@@ -101,7 +103,7 @@ class RefineParams:
         refined nor used to refine their neighbours (None refines everywhere).
     on_reject : str
         What a valid pixel that is not refined (an edge, no texture, no convergence) gets:
-        ``"keep"`` its start value (default) or ``"nan"``.
+        ``"nan"`` (default: no disparity) or ``"keep"`` its SGBM start value.
     """
 
     iterations: int = 2
@@ -112,7 +114,7 @@ class RefineParams:
     min_texture: float = 1e-3
     tol: float = 1e-4
     max_spread: float | None = 0.5
-    on_reject: str = "keep"
+    on_reject: str = "nan"
 
     def __post_init__(self) -> None:
         if self.iterations < 1:
@@ -180,7 +182,7 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     Returns
     -------
     ndarray, shape (H, W), float32, px
-        Refined disparity; NaN where the input was NaN; the start value (or NaN, see
+        Refined disparity; NaN where the input was NaN; NaN (or the start value, see
         ``params.on_reject``) where the pixel was not refined.
 
     Raises

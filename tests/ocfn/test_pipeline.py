@@ -130,7 +130,7 @@ def test_raw_frame_gives_the_same_depth_and_a_summary(scene):
     summary = result.summary()
     assert summary["fit"]["n"] == result.fit["n"] and summary["mono"] == "guided"
     assert set(summary["timings_s"]) >= {
-        "rectify", "stereo", "refine", "clean", "depth", "mono", "fit", "confidence",
+        "rectify", "stereo", "refine", "verify", "clean", "depth", "mono", "fit", "confidence",
         "smoothing", "interpolation", "blend", "total",
     }  # fmt: skip
     assert (
@@ -242,3 +242,36 @@ def test_package_exports_resolve():
     assert ocfn.run_pipeline is run_pipeline
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         ocfn.nothing  # noqa: B018
+
+
+def test_plain_surface_gives_no_gross_stereo_mismatches():
+    # a textured wall at 300 mm and, in front of it, a plain sheet at 240 mm whose only texture
+    # is sensor noise, independent in the two views: SGBM still reports disparities on the
+    # sheet; the refinement's rejection and the match verification must drop the wrong ones
+    rng = np.random.default_rng(11)
+    texture = cv2.GaussianBlur(rng.random((1400, 1400)).astype(np.float32), (0, 0), 2.5)
+    texture = (texture - texture.min()) / (texture.max() - texture.min())
+    planes = [(300.0, None), (240.0, (-5.0, -3.5, 4.0, 3.5))]
+    left, truth = render_view(planes, texture, shift_mm=0.0)
+    right, _ = render_view(planes, texture, shift_mm=B_MM)
+    # 12 px from its outline: nearer, windows see the wall and take its disparity (fattening)
+    sheet = cv2.erode((truth == 240.0).astype(np.uint8), np.ones((25, 25))).astype(bool)
+    views = []
+    for image, depth in ((left, truth), (right, render_view(planes, texture, shift_mm=B_MM)[1])):
+        image = np.where(depth == 240.0, np.float32(0.8), image)
+        views.append(np.clip(np.round(image * 3000 + 400 + rng.normal(0, 25, image.shape)),
+                             0, 4095).astype(np.uint16))
+    cal = calibration()
+
+    def gross_share(options):
+        """Share of the sheet's pixels that carry a stereo depth more than 2 mm off."""
+        result = run_pipeline_rectified(*views, cal, options)
+        error = np.abs(result.stereo_depth[sheet] - truth[sheet])
+        return float(np.mean(error > 2.0))  # NaN compares False: no depth is no mismatch
+
+    from ocfn.refine import RefineParams
+
+    before = gross_share(PipelineOptions(verify=None, refinement=RefineParams(on_reject="keep")))
+    after = gross_share(PipelineOptions())
+    assert before > 0.3  # the failure this guards against
+    assert after < 0.005

@@ -94,7 +94,8 @@ def test_mask_kept_and_bad_starts_rejected(rng):
     assert np.isnan(refined[40:50, 60:70]).all()
     good = refined[5:35, 80:-10]
     assert np.abs(good - 20.5).max() < 0.05
-    kept = refine_disparity(left, right, start)  # on_reject="keep": the start value stays
+    assert np.array_equal(np.isnan(refine_disparity(left, right, start)), np.isnan(refined))
+    kept = refine_disparity(left, right, start, RefineParams(on_reject="keep"))  # start stays
     assert np.isnan(kept[:, :30]).all()
     assert np.array_equal(kept[40:50, 60:70], start[40:50, 60:70])
     assert np.abs(kept[5:35, 80:-10] - 20.5).max() < 0.05

@@ -1,0 +1,187 @@
+"""Match verification: drop disparities whose match is not distinct from nearby shifts.
+
+On a surface whose only texture is sensor noise (plain paper, plaster) SGBM still reports a
+disparity: every candidate costs about the same, the smoothness term links neighbouring pixels
+into large patches of one arbitrary disparity, and those patches pass the left-right check (both
+directions see the same flat cost volume), the speckle filter and the 200 px cleaning. The same
+happens along a horizontal edge (a stroke of a printed letter): the edge matches equally well at
+every shift along x (the aperture problem), while a box of it still has a high grey-level
+contrast, so a texture gate on the image alone cannot tell.
+
+:func:`distinct_matches` looks at the match itself. For every pixel it compares the window cost
+of its own disparity with the cost of the same window shifted by a few pixels along the epipolar
+line:
+
+    ratio = SSD_W(d) / min_k SSD_W(d + k),   k in ±shifts_px,
+    SSD_W(d) = sum_W (L(x) - R(x - d))^2
+
+on both views after the refinement's pre-filter (Gaussian blur, local mean removed). A real
+match of a texture with signal variance s² under noise variance n² has ``ratio ≈ n² / (s² + n²)``
+(0 without noise); a match in noise, or along a horizontal edge, has ``ratio ≈ 1``. Pixels with
+``ratio > max_ratio`` become NaN. Nothing about the camera is assumed: the test is relative to
+the image's own cost at other shifts, so it needs no noise model.
+
+The default is deliberately loose (21 px window, shifts ±3 px, ``max_ratio`` 0.95): it runs
+after the refinement, which already drops most gross mismatches (their Lucas-Kanade estimate
+walks away from SGBM's value), and it must keep the correct but noisy matches on weakly textured
+surfaces (the cards at 250-270 mm), whose ratio is 0.6-0.9 per window. It removes 75-85 % of
+the pixels of a noise patch, which splits it into pieces that the 200 px cleaning drops; a
+stricter setting (window 9, shifts (2, 3), 0.5) removes > 99 % but also most weak textures.
+Measured on the virtual rig in ``docs/pipeline.md``.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ocfn.errors import FrameError
+
+__all__ = ["VerifyParams", "distinct_matches", "match_ratio"]
+
+
+class VerifyParams:
+    """Settings of :func:`distinct_matches`.
+
+    Parameters
+    ----------
+    window : int
+        Odd side of the square cost window, px (21).
+    shifts_px : tuple of int
+        Positive shifts along x compared with the match (each is used with both signs); larger
+        than the pre-blurred texture's correlation length (3 px).
+    max_ratio : float
+        Largest accepted ``SSD(d) / min SSD(d ± k)`` (0.95).
+    sigma : float
+        Gaussian pre-blur of both views, px (as the refinement's).
+    highpass : int
+        Side of the box whose local mean is removed from both views, px (odd, 0 disables).
+    """
+
+    __slots__ = ("window", "shifts_px", "max_ratio", "sigma", "highpass")
+
+    def __init__(self, *, window: int = 21, shifts_px: tuple[int, ...] = (3,),
+                 max_ratio: float = 0.95, sigma: float = 1.0, highpass: int = 15) -> None:
+        if not isinstance(window, int) or window < 1 or window % 2 == 0:
+            raise ValueError(f"window must be an odd integer >= 1 px, got {window!r}")
+        shifts = tuple(int(k) for k in shifts_px)
+        if not shifts or any(k < 1 for k in shifts):
+            raise ValueError(f"shifts_px must be positive whole pixels, got {shifts_px!r}")
+        if not 0 < max_ratio <= 1:
+            raise ValueError(f"max_ratio must be in (0, 1], got {max_ratio}")
+        if sigma < 0:
+            raise ValueError(f"sigma must be >= 0 px, got {sigma}")
+        if highpass < 0 or (highpass and highpass % 2 == 0):
+            raise ValueError(f"highpass must be 0 or an odd number of px, got {highpass}")
+        self.window = window
+        self.shifts_px = shifts
+        self.max_ratio = float(max_ratio)
+        self.sigma = float(sigma)
+        self.highpass = int(highpass)
+
+    def __repr__(self) -> str:
+        return (f"VerifyParams(window={self.window}, shifts_px={self.shifts_px}, "
+                f"max_ratio={self.max_ratio}, sigma={self.sigma}, highpass={self.highpass})")
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, VerifyParams) and repr(self) == repr(other)
+
+    def __hash__(self) -> int:
+        return hash(repr(self))
+
+
+def _prefiltered(image: np.ndarray, params: VerifyParams, name: str) -> np.ndarray:
+    image = np.asarray(image)
+    if image.ndim == 3 and image.shape[2] in (3, 4):
+        code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        image = cv2.cvtColor(np.ascontiguousarray(image.astype(np.float32)), code)
+    if image.ndim != 2 or image.dtype.kind not in "uif":
+        raise FrameError(f"{name}: must be a 2-D numeric image, got {image.dtype} {image.shape}")
+    out = image.astype(np.float32)
+    if image.dtype.kind == "f" and not np.isfinite(out).all():
+        raise FrameError(f"{name}: holds NaN or inf values")
+    if params.sigma > 0:
+        out = cv2.GaussianBlur(out, (0, 0), params.sigma, borderType=cv2.BORDER_REFLECT)
+    if params.highpass:
+        out -= cv2.blur(out, (params.highpass, params.highpass), borderType=cv2.BORDER_REFLECT)
+    return out
+
+
+def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+                params: VerifyParams | None = None) -> np.ndarray:
+    """``SSD_W(d) / min_k SSD_W(d ± k)`` per pixel (module docstring), float32.
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W)
+        Rectified views, any numeric dtype (full bit depth is best), grey or BGR.
+    disparity : ndarray, shape (H, W), float, px
+        ``x_left - x_right``, NaN where unknown.
+    params : VerifyParams, optional
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32
+        The ratio; NaN where the disparity is unknown or the window has no texture at any
+        shift (every cost zero).
+
+    Raises
+    ------
+    FrameError
+        Shapes differ or an image holds NaN/inf.
+    """
+    params = params or VerifyParams()
+    disparity = np.asarray(disparity, dtype=np.float32)
+    L = _prefiltered(left, params, "left view")
+    R = _prefiltered(right, params, "right view")
+    if L.shape != R.shape or L.shape != disparity.shape:
+        raise FrameError(f"match verification needs equal shapes, got left {L.shape}, right "
+                         f"{R.shape}, disparity {disparity.shape}")
+    h, w = L.shape
+    valid = np.isfinite(disparity)
+    base = np.arange(w, dtype=np.float32)[None, :] - np.where(valid, disparity, np.float32(0))
+    ys = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
+    win = (params.window, params.window)
+
+    def cost(shift: int) -> np.ndarray:
+        warped = cv2.remap(R, base - np.float32(shift), ys, cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REFLECT)
+        warped -= L
+        warped *= warped
+        return cv2.boxFilter(warped, -1, win, normalize=True, borderType=cv2.BORDER_REFLECT)
+
+    own = cost(0)
+    nearest = None
+    for k in params.shifts_px:
+        for shift in (k, -k):
+            c = cost(shift)
+            nearest = c if nearest is None else np.minimum(nearest, c, out=nearest)
+    textured = nearest > np.float32(1e-12) * max(float(np.mean(L * L)), 1e-30)
+    ratio = np.full((h, w), np.nan, np.float32)
+    np.divide(own, nearest, out=ratio, where=textured & valid)
+    return ratio
+
+
+def distinct_matches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+                     params: VerifyParams | None = None) -> np.ndarray:
+    """The disparity with matches that are not distinct along the epipolar line set to NaN.
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W)
+        Rectified views (full bit depth is best).
+    disparity : ndarray, shape (H, W), float, px
+        E.g. the refined disparity, NaN where unknown.
+    params : VerifyParams, optional
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32, px
+        A copy of ``disparity``, NaN where it was NaN or where :func:`match_ratio` exceeds
+        ``params.max_ratio`` (or is undefined).
+    """
+    params = params or VerifyParams()
+    ratio = match_ratio(left, right, disparity, params)
+    out = np.array(disparity, dtype=np.float32, copy=True)
+    out[~(ratio <= np.float32(params.max_ratio))] = np.nan
+    return out
