@@ -224,11 +224,13 @@ def make_sweep_run(root: Path, *, n_steps: int = 6, step_um: float = 30.0, size=
             rows.append([index, region, commanded_um, measured_mm, center, 0.3, -0.2, rms, ptv,
                          int(mask.sum()), float(np.median(truth[mask]))])
         response_steps.append({"index": index, "commanded_um": commanded_um,
-                               "depth_mm": float(np.mean(depths)), "std_um": float(np.std(depths)
-                                                                                * 1000.0)})
-    base = response_steps[0]["depth_mm"]
+                               "depth_mm": float(np.mean(depths)), "regions_mm": depths})
+    base = np.array(response_steps[0]["regions_mm"])
     for entry in response_steps:
-        entry["measured_um"] = (entry["depth_mm"] - base) * 1000.0
+        # per-region displacement from the first step: its spread is the noise, not the tilt
+        shift_um = (np.array(entry.pop("regions_mm")) - base) * 1000.0
+        entry["measured_um"] = float(shift_um.mean())
+        entry["std_um"] = float(shift_um.std(ddof=1))
         entry["u_um"] = 2.0 * max(entry["std_um"], 0.5) / np.sqrt(len(boxes))
         entry["resolved"] = None if entry["index"] == 0 else True
         entry["p_value"] = None if entry["index"] == 0 else 1e-6

@@ -92,3 +92,18 @@ def test_grid_mesh_and_ply_round_trip(tmp_path):
     np.testing.assert_allclose(np.asarray(read.points), vertices, atol=1e-6)
     np.testing.assert_allclose(np.asarray(read.colors)[0], [200 / 255] * 3, atol=1e-6)
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+def test_vector_figures_are_saved_as_png_or_svg(tmp_path, monkeypatch):
+    import sys
+
+    from reports.figures import residuals_drawing, save_drawing
+
+    steps = [{"commanded_um": 30.0 * i, "measured_um": 30.0 * i + 0.5 * (-1) ** i, "u_um": 1.0}
+             for i in range(5)]
+    drawing = residuals_drawing(steps, {"slope": 1.0, "offset_um": 0.0})
+    png = save_drawing(drawing, tmp_path / "residuals")
+    assert png.suffix == ".png" and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    monkeypatch.setitem(sys.modules, "pypdfium2", None)  # as if it were not installed
+    svg = save_drawing(drawing, tmp_path / "residuals")
+    assert svg.suffix == ".svg" and "residual (µm)" in svg.read_text(encoding="utf-8")
