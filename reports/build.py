@@ -186,14 +186,18 @@ def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
     if not outcome.ok:
         story.append(paragraph(f"3D views unavailable ({outcome.reason}); the 2D maps are "
                                "shown alone where a view is missing.", "note"))
+    # one colour bar per page when every plane has the same tolerance, else one per map
+    shared = len({p.deviation.tolerance_um for p in assets.planes}) == 1
     bar = vector.deviation_colorbar(scale_um=assets.scale_um,
                                     tolerance_um=assets.planes[0].deviation.tolerance_um)
-    story.append(bar)
+    if shared:
+        story.append(bar)
     half = (FRAME_W - 6 * mm) / 2
     for number, plane in enumerate(assets.planes):
         dev, entry = plane.deviation, plane.entry
         if number and number % 2 == 0:
-            story += [PageBreak(), paragraph("Deviation maps (continued)", "h1"), bar]
+            story += [PageBreak(), paragraph("Deviation maps (continued)", "h1")]
+            story += [bar] if shared else []
         heading = paragraph(f"Step {dev.step}, region {dev.region}: flatness (peak to valley) "
                             f"{fmt(entry.get('ptv_um'), 4)} µm", "h2")
         flat = image(plane.map_png, width=half, max_height=70 * mm)
@@ -212,7 +216,9 @@ def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
             f" µm, peak to valley {fmt(entry.get('ptv_um'), 4)} µm, {tolerance}. Report refit: "
             f"RMS {dev.rms_um:.3g} µm, peak to valley {dev.ptv_um:.4g} µm over {dev.n_px} px"
             f"{inside}; relief exaggerated ×{plane.exaggeration:.3g}.", "small")
-        story.append(KeepTogether([heading, table, caption, Spacer(1, 3 * mm)]))
+        own_bar = [] if shared else [vector.deviation_colorbar(scale_um=assets.scale_um,
+                                                               tolerance_um=dev.tolerance_um)]
+        story.append(KeepTogether([heading, table, *own_bar, caption, Spacer(1, 3 * mm)]))
     return story
 
 

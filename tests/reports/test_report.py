@@ -174,3 +174,17 @@ def test_an_interrupted_run_is_reported_as_incomplete(fresh_sweep, no_3d):
     assert "INCOMPLETE" in first
     assert "interrupted (stage limit switch)" in first
     assert "Note: run status is 'interrupted', not 'completed'" in first
+
+
+def test_each_map_gets_its_band_when_tolerances_differ(tmp_path, no_3d):
+    import runfolder
+
+    run = runfolder.make_sweep_run(tmp_path, n_steps=2, size=(96, 72))
+    analysis = json.loads((run / "analysis.json").read_text())
+    for plane, tolerance in zip(analysis["planes"], (10.0, 20.0, 20.0, None), strict=True):
+        plane["tolerance_um"] = tolerance
+    (run / "analysis.json").write_text(json.dumps(analysis))
+    text = _flat(" ".join(_pages_text(build_report(run))))
+    assert text.count("tolerance ±10 µm") == 2  # on the colour bar and in the caption
+    assert text.count("tolerance ±20 µm") == 4
+    assert "no tolerance set (no green band)" in text
