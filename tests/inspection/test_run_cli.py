@@ -46,7 +46,7 @@ cols = 2
 def test_dry_run_of_the_bundled_sweep(capsys):
     assert main(["run", "--dry-run", str(ROOT / "recipes" / "resolution-30um.toml")]) == 0
     out = capsys.readouterr().out
-    assert "steps: 34, moves: 34, captures: 34" in out
+    assert "steps: 34, moves: 34, captures: 68" in out  # two frames per position
     assert "stage positions: 0.0000 .. 0.9900 mm" in out and "dry run: OK" in out
 
 
