@@ -94,6 +94,8 @@ def analyse(manifest: dict[str, Any], recipe: Recipe) -> dict[str, Any]:
                                   "ptv_um": region["ptv_um"], "tolerance_um": None})
     criteria, verdict = stats.evaluate(recipe.acceptance, values)
     out["criteria"] = criteria
+    if not criteria:
+        out["note"] = "the recipe sets no acceptance criteria: nothing was judged"
     complete = planned is None or len(steps) >= planned
     out["verdict"] = verdict if complete else "INCOMPLETE"
     return out
