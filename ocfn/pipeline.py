@@ -41,7 +41,7 @@ from ocfn.fusion import DEFAULT_FUSION, FUSION_MODES, fuse
 from ocfn.io import to_grey
 from ocfn.mono import load_mono
 from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
-from ocfn.refine import RefineParams, refine_disparity
+from ocfn.refine import RefineParams, prefilter_pair, refine_disparity
 from ocfn.stereo import StereoParams, compute_disparity, disparity_range
 from ocfn.verify import VerifyParams, distinct_matches
 
@@ -284,11 +284,19 @@ def _run(
     t = time.perf_counter()
     disparity = compute_disparity(left, right, search, options.stereo)
     t = lap("stereo", t)
+    refinement, verify = options.refinement, options.verify
+    # the refinement and the verification pre-filter the views alike: filter once when they can
+    shared = (options.refine and verify is not None
+              and (refinement.sigma, refinement.highpass) == (verify.sigma, verify.highpass))
+    if shared:
+        views = prefilter_pair(left, right, sigma=verify.sigma, highpass=verify.highpass)
     if options.refine:
-        disparity = refine_disparity(left, right, disparity, options.refinement)
+        disparity = (refine_disparity(*views, disparity, refinement, prefiltered=True) if shared
+                     else refine_disparity(left, right, disparity, refinement))
     t = lap("refine", t)
-    if options.verify is not None:
-        disparity = distinct_matches(left, right, disparity, options.verify)
+    if verify is not None:
+        disparity = (distinct_matches(*views, disparity, verify, prefiltered=True) if shared
+                     else distinct_matches(left, right, disparity, verify))
     t = lap("verify", t)
     disparity = remove_small_regions(disparity, min_region_px=options.min_region_px)
     t = lap("clean", t)

@@ -129,7 +129,30 @@ class RefineParams:
             raise ValueError(f"on_reject must be 'keep' or 'nan', got {self.on_reject!r}")
 
 
-def _prepare(image: np.ndarray, params: RefineParams, name: str) -> np.ndarray:
+def prefilter(image: np.ndarray, *, sigma: float = 1.0, highpass: int = 15,
+              name: str = "view") -> np.ndarray:
+    """The refinement's pre-filter of one view: grey float32, Gaussian blur, local mean removed.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, 3|4)
+        A rectified view, any numeric dtype (full bit depth is best).
+    sigma : float
+        Gaussian pre-blur, px (0 disables).
+    highpass : int
+        Side of the box whose local mean is subtracted, px (0 disables).
+    name : str
+        What to call the image in error messages.
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32
+
+    Raises
+    ------
+    FrameError
+        Not a 2-D numeric image, or NaN/inf values.
+    """
     image = np.asarray(image)
     if image.ndim == 3 and image.shape[2] in (3, 4):
         code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
@@ -139,12 +162,30 @@ def _prepare(image: np.ndarray, params: RefineParams, name: str) -> np.ndarray:
     out = image.astype(np.float32)
     if image.dtype.kind == "f" and not np.isfinite(out).all():
         raise FrameError(f"{name}: holds NaN or inf values")
-    if params.sigma > 0:
-        out = cv2.GaussianBlur(out, (0, 0), params.sigma, borderType=cv2.BORDER_REFLECT)
-    if params.highpass:
-        out = out - cv2.blur(out, (params.highpass, params.highpass),
-                             borderType=cv2.BORDER_REFLECT)
+    if sigma > 0:
+        out = cv2.GaussianBlur(out, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+    if highpass:
+        out -= cv2.blur(out, (highpass, highpass), borderType=cv2.BORDER_REFLECT)
     return out
+
+
+def prefilter_pair(left: np.ndarray, right: np.ndarray, *, sigma: float = 1.0,
+                   highpass: int = 15) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`prefilter` of both views (on two threads), for ``prefiltered=True`` callers."""
+    jobs = [_pool().submit(prefilter, image, sigma=sigma, highpass=highpass, name=name)
+            for image, name in ((left, "left view"), (right, "right view"))]
+    return jobs[0].result(), jobs[1].result()
+
+
+def _prepare(image: np.ndarray, params: RefineParams, name: str,
+             prefiltered: bool) -> np.ndarray:
+    if not prefiltered:
+        return prefilter(image, sigma=params.sigma, highpass=params.highpass, name=name)
+    image = np.asarray(image)
+    if image.ndim != 2 or image.dtype != np.float32:
+        raise FrameError(f"{name}: a prefiltered view must be 2-D float32, got {image.dtype} "
+                         f"{image.shape}")
+    return image
 
 
 def bspline_coefficients(image: np.ndarray) -> list[np.ndarray]:
@@ -166,7 +207,8 @@ def bspline_coefficients(image: np.ndarray) -> list[np.ndarray]:
 
 
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-                     params: RefineParams = RefineParams()) -> np.ndarray:
+                     params: RefineParams = RefineParams(), *,
+                     prefiltered: bool = False) -> np.ndarray:
     """Refine a disparity map to unbiased sub-pixel precision.
 
     Parameters
@@ -178,6 +220,10 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         Starting disparity ``x_left - x_right`` (e.g. :func:`ocfn.stereo.compute_disparity`),
         NaN where unknown; it must be within ~0.5 px of the truth where valid.
     params : RefineParams
+    prefiltered : bool
+        ``left`` and ``right`` are already :func:`prefilter` ed with ``params.sigma`` and
+        ``params.highpass`` (float32), e.g. by :func:`prefilter_pair`, to share the work with
+        :func:`ocfn.verify.distinct_matches`.
 
     Returns
     -------
@@ -191,8 +237,8 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         Shapes differ or an image holds NaN/inf.
     """
     disparity = np.asarray(disparity, dtype=np.float32)
-    L = _prepare(left, params, "left view")
-    R = _prepare(right, params, "right view")
+    L = _prepare(left, params, "left view", prefiltered)
+    R = _prepare(right, params, "right view", prefiltered)
     if L.shape != R.shape or L.shape != disparity.shape:
         raise FrameError(f"refine_disparity needs equal shapes, got left {L.shape}, right "
                          f"{R.shape}, disparity {disparity.shape}")
@@ -302,4 +348,5 @@ def _local_spread(d0: np.ndarray, valid: np.ndarray, win: tuple[int, int]) -> np
     return np.sqrt(var)
 
 
-__all__ = ["RefineParams", "bspline_coefficients", "refine_disparity"]
+__all__ = ["RefineParams", "bspline_coefficients", "prefilter", "prefilter_pair",
+           "refine_disparity"]

@@ -32,10 +32,13 @@ Measured on the virtual rig in ``docs/pipeline.md``.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
 from ocfn.errors import FrameError
+from ocfn.refine import _pool, prefilter
 
 __all__ = ["VerifyParams", "distinct_matches", "match_ratio"]
 
@@ -90,25 +93,30 @@ class VerifyParams:
         return hash(repr(self))
 
 
-def _prefiltered(image: np.ndarray, params: VerifyParams, name: str) -> np.ndarray:
-    image = np.asarray(image)
-    if image.ndim == 3 and image.shape[2] in (3, 4):
-        code = cv2.COLOR_BGR2GRAY if image.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
-        image = cv2.cvtColor(np.ascontiguousarray(image.astype(np.float32)), code)
-    if image.ndim != 2 or image.dtype.kind not in "uif":
-        raise FrameError(f"{name}: must be a 2-D numeric image, got {image.dtype} {image.shape}")
-    out = image.astype(np.float32)
-    if image.dtype.kind == "f" and not np.isfinite(out).all():
-        raise FrameError(f"{name}: holds NaN or inf values")
-    if params.sigma > 0:
-        out = cv2.GaussianBlur(out, (0, 0), params.sigma, borderType=cv2.BORDER_REFLECT)
-    if params.highpass:
-        out -= cv2.blur(out, (params.highpass, params.highpass), borderType=cv2.BORDER_REFLECT)
+@lru_cache(maxsize=4)
+def _rows(h: int, w: int) -> np.ndarray:
+    """The row coordinate of every pixel, float32 (read-only, cached per size)."""
+    rows = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
+    rows.setflags(write=False)
+    return rows
+
+
+def _shift_columns(image: np.ndarray, shift: int) -> np.ndarray:
+    """``out(x) = image(x - shift)``, the edge column repeated where that leaves the image."""
+    if shift == 0:
+        return image
+    out = np.empty_like(image)
+    if shift > 0:
+        out[:, shift:] = image[:, :-shift]
+        out[:, :shift] = image[:, :1]
+    else:
+        out[:, :shift] = image[:, -shift:]
+        out[:, shift:] = image[:, -1:]
     return out
 
 
 def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-                params: VerifyParams | None = None) -> np.ndarray:
+                params: VerifyParams | None = None, *, prefiltered: bool = False) -> np.ndarray:
     """``SSD_W(d) / min_k SSD_W(d ± k)`` per pixel (module docstring), float32.
 
     Parameters
@@ -118,6 +126,9 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     disparity : ndarray, shape (H, W), float, px
         ``x_left - x_right``, NaN where unknown.
     params : VerifyParams, optional
+    prefiltered : bool
+        The views are already :func:`ocfn.refine.prefilter` ed with ``params.sigma`` and
+        ``params.highpass`` (float32), e.g. shared with the refinement.
 
     Returns
     -------
@@ -132,38 +143,49 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     """
     params = params or VerifyParams()
     disparity = np.asarray(disparity, dtype=np.float32)
-    L = _prefiltered(left, params, "left view")
-    R = _prefiltered(right, params, "right view")
+    if prefiltered:
+        L, R = np.asarray(left), np.asarray(right)
+        for name, view in (("left view", L), ("right view", R)):
+            if view.ndim != 2 or view.dtype != np.float32:
+                raise FrameError(f"{name}: a prefiltered view must be 2-D float32, got "
+                                 f"{view.dtype} {view.shape}")
+    else:
+        L = prefilter(left, sigma=params.sigma, highpass=params.highpass, name="left view")
+        R = prefilter(right, sigma=params.sigma, highpass=params.highpass, name="right view")
     if L.shape != R.shape or L.shape != disparity.shape:
         raise FrameError(f"match verification needs equal shapes, got left {L.shape}, right "
                          f"{R.shape}, disparity {disparity.shape}")
     h, w = L.shape
     valid = np.isfinite(disparity)
-    base = np.arange(w, dtype=np.float32)[None, :] - np.where(valid, disparity, np.float32(0))
-    ys = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
+    base = np.nan_to_num(disparity, nan=0.0)
+    np.subtract(np.arange(w, dtype=np.float32)[None, :], base, out=base)  # x - d
+    ys = _rows(h, w)
     win = (params.window, params.window)
 
     def cost(shift: int) -> np.ndarray:
-        warped = cv2.remap(R, base - np.float32(shift), ys, cv2.INTER_LINEAR,
-                           borderMode=cv2.BORDER_REFLECT)
+        # R(x - d - k) is the right view moved by k columns, sampled at x - d: one map for all
+        shifted = _shift_columns(R, shift)
+        warped = cv2.remap(shifted, base, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
         warped -= L
         warped *= warped
         return cv2.boxFilter(warped, -1, win, normalize=True, borderType=cv2.BORDER_REFLECT)
 
-    own = cost(0)
-    nearest = None
-    for k in params.shifts_px:
-        for shift in (k, -k):
-            c = cost(shift)
-            nearest = c if nearest is None else np.minimum(nearest, c, out=nearest)
-    textured = nearest > np.float32(1e-12) * max(float(np.mean(L * L)), 1e-30)
+    shifts = [0] + [s for k in params.shifts_px for s in (k, -k)]
+    own, *others = _pool().map(cost, shifts)  # OpenCV releases the GIL: both cores
+    nearest = others[0]
+    for c in others[1:]:
+        np.minimum(nearest, c, out=nearest)
+    flat = L.ravel()
+    level = float(np.dot(flat, flat)) / max(flat.size, 1)
+    textured = nearest > np.float32(1e-12 * max(level, 1e-30))
     ratio = np.full((h, w), np.nan, np.float32)
     np.divide(own, nearest, out=ratio, where=textured & valid)
     return ratio
 
 
 def distinct_matches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-                     params: VerifyParams | None = None) -> np.ndarray:
+                     params: VerifyParams | None = None, *,
+                     prefiltered: bool = False) -> np.ndarray:
     """The disparity with matches that are not distinct along the epipolar line set to NaN.
 
     Parameters
@@ -173,6 +195,8 @@ def distinct_matches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     disparity : ndarray, shape (H, W), float, px
         E.g. the refined disparity, NaN where unknown.
     params : VerifyParams, optional
+    prefiltered : bool
+        As for :func:`match_ratio`.
 
     Returns
     -------
@@ -181,7 +205,7 @@ def distinct_matches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         ``params.max_ratio`` (or is undefined).
     """
     params = params or VerifyParams()
-    ratio = match_ratio(left, right, disparity, params)
+    ratio = match_ratio(left, right, disparity, params, prefiltered=prefiltered)
     out = np.array(disparity, dtype=np.float32, copy=True)
     out[~(ratio <= np.float32(params.max_ratio))] = np.nan
     return out

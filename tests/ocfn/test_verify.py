@@ -100,3 +100,20 @@ def test_validation(rng):
         VerifyParams(highpass=4)
     assert VerifyParams() == VerifyParams()
     assert VerifyParams(window=9) != VerifyParams()
+
+
+def test_prefiltered_views_give_the_same_result(rng):
+    from ocfn.refine import RefineParams, prefilter_pair, refine_disparity
+
+    left, right = textured_pair(rng)
+    start = np.full(left.shape, 12.2, np.float32)
+    start[:, :20] = np.nan
+    views = prefilter_pair(left, right)
+    np.testing.assert_array_equal(match_ratio(*views, start, prefiltered=True),
+                                  match_ratio(left, right, start))
+    np.testing.assert_array_equal(refine_disparity(*views, start, RefineParams(), prefiltered=True),
+                                  refine_disparity(left, right, start))
+    with pytest.raises(FrameError, match="float32"):
+        match_ratio(left, right, start, prefiltered=True)
+    with pytest.raises(FrameError, match="float32"):
+        refine_disparity(left, right, start, prefiltered=True)
