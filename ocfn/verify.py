@@ -38,7 +38,7 @@ import cv2
 import numpy as np
 
 from ocfn.errors import FrameError
-from ocfn.refine import _pool, prefilter
+from ocfn.refine import _pool, prefilter_pair
 
 __all__ = ["VerifyParams", "distinct_matches", "match_ratio"]
 
@@ -150,8 +150,7 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                 raise FrameError(f"{name}: a prefiltered view must be 2-D float32, got "
                                  f"{view.dtype} {view.shape}")
     else:
-        L = prefilter(left, sigma=params.sigma, highpass=params.highpass, name="left view")
-        R = prefilter(right, sigma=params.sigma, highpass=params.highpass, name="right view")
+        L, R = prefilter_pair(left, right, sigma=params.sigma, highpass=params.highpass)
     if L.shape != R.shape or L.shape != disparity.shape:
         raise FrameError(f"match verification needs equal shapes, got left {L.shape}, right "
                          f"{R.shape}, disparity {disparity.shape}")
