@@ -133,3 +133,28 @@ def test_input_validation(rng):
         RefineParams(iterations=0)
     with pytest.raises(ValueError, match="on_reject"):
         RefineParams(on_reject="drop")
+
+
+def test_rejected_pixels_do_not_bias_region_means_by_default(rng):
+    # a textured plane at 20.3 px with a textureless band on the object (scene x 80..160, soft
+    # edges): the refinement cannot refine the band, where an SGBM-like start is 0.2 px off;
+    # kept, those start values bias the region's mean
+    tex = texture(rng)
+    yy, xx = np.mgrid[:80, :200].astype(np.float64)
+    scale = 400.0 / tex(xx, yy).std()
+
+    def printed(u, v):
+        ramp = np.clip((np.abs(u - 120.0) - 40.0) / 5.0, 0.0, 1.0)  # 0 inside the band
+        return 2048 + scale * tex(u, v) * (0.5 - 0.5 * np.cos(np.pi * ramp))
+
+    left = np.round(printed(xx, yy)).astype(np.uint16)
+    right = np.round(printed(xx + 20.3, yy)).astype(np.uint16)
+    start = np.full((80, 200), 20.3, np.float32)
+    start[:, 80:160] = 20.5
+    start[:, :30] = np.nan
+    region = (slice(10, 70), slice(40, 190))
+    default = refine_disparity(left, right, start)
+    assert np.isnan(default[10:70, 100:140]).all()
+    assert abs(np.nanmean(default[region]) - 20.3) < 0.002
+    kept = refine_disparity(left, right, start, RefineParams(on_reject="keep"))
+    assert np.nanmean(kept[region]) - 20.3 > 0.02
