@@ -29,7 +29,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ocfn.errors import CalibrationError, FrameError
+from ocfn.io import write_text_atomic
 
 FORMAT = "ocfn-calibration/1"
 """The value of the ``format`` key this module reads and writes."""
@@ -352,18 +352,7 @@ def save_calibration(cal: Calibration, path: str | os.PathLike) -> Path:
     if not isinstance(cal, Calibration):
         raise TypeError(f"save_calibration needs a Calibration, got {type(cal).__name__}")
     p = Path(path)
-    text = json.dumps(cal.to_dict(), indent=2) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    return write_text_atomic(p, json.dumps(cal.to_dict(), indent=2) + "\n")
 
 
 def split_views(frame: np.ndarray, cal: Calibration) -> tuple[np.ndarray, np.ndarray]:

@@ -74,8 +74,14 @@ def read_frame(path: str | os.PathLike) -> np.ndarray:
 
 
 def _atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``.
+
+    The temporary name is hidden and ends in ``.tmp`` + the target's suffix (writers such as
+    ``cv2.imwrite`` choose the format from it), so leftovers of a killed process are easy to find.
+    """
     p = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=p.suffix, dir=p.parent)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.stem}.", suffix=f".tmp{p.suffix}", dir=p.parent)
     os.close(fd)
     try:
         write(Path(tmp))
@@ -86,6 +92,21 @@ def _atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Pat
         Path(tmp).unlink(missing_ok=True)
         raise
     return p
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file, ``fsync`` and a rename.
+
+    A process killed at any instant leaves the file either complete (old or new) or absent,
+    never half-written. Missing parent folders are created.
+    """
+    payload = memoryview(data)
+    return _atomic_write(path, lambda tmp: tmp.write_bytes(payload))
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically (see :func:`write_bytes_atomic`)."""
+    return write_bytes_atomic(path, text.encode("utf-8"))
 
 
 def write_float_tiff(path: str | os.PathLike, data: np.ndarray) -> Path:
@@ -205,6 +226,8 @@ def write_pfm(path: str | os.PathLike, data: np.ndarray, *, nan_to_inf: bool = T
 
 
 __all__ = [
+    "write_bytes_atomic",
+    "write_text_atomic",
     "read_float_tiff",
     "read_frame",
     "read_pfm",

@@ -6,13 +6,13 @@ report interrupted half-way never leaves a truncated PNG in ``figures/``.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+
+from ocfn.io import write_bytes_atomic
 
 
 def write_png(path: Path, rgb: np.ndarray) -> Path:
@@ -25,15 +25,7 @@ def write_png(path: Path, rgb: np.ndarray) -> Path:
     ok, data = cv2.imencode(".png", image)
     if not ok:
         raise OSError(f"{path}: PNG encoding failed")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data.tobytes())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_bytes_atomic(path, data.tobytes())
 
 
 def to_display(image: np.ndarray) -> np.ndarray:

@@ -126,7 +126,7 @@ def test_killed_sweeps_resume_to_the_same_results(tmp_path):
     proc.communicate(timeout=60)
     manifest = json.loads((run_dir / "manifest.json").read_text())
     assert manifest["status"] == "running" and len(manifest["steps"]) >= done + 1
-    assert not list(run_dir.rglob("*.tmp"))  # nothing half-written is left under a real name
+    assert not list(run_dir.rglob("*.tmp*"))  # nothing half-written is left under a real name
 
     final = subprocess.run([sys.executable, "-m", "inspection", "run", "--resume", str(run_dir),
                             "--no-report"], cwd=env_cwd, capture_output=True, text=True,
