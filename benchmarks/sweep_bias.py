@@ -11,9 +11,12 @@ all positions, and the RMS of its residuals (the linearity). Targets: slope 1.00
 linearity residual RMS ≤ 3 µm.
 
     .venv/bin/python benchmarks/sweep_bias.py [--positions 0,0.03,0.06,0.33,0.66,0.99]
-        [--grid 4x4] [--on-reject nan|keep] [--no-verify] [--seed 1]
+        [--grid 4x4] [--on-reject nan|keep] [--no-verify] [--seed 1] [--texel-mm 0.015]
 
-``--on-reject keep --no-verify`` measures the pipeline as it was before those fixes.
+``--on-reject keep --no-verify`` measures the pipeline as it was before those fixes;
+``--texel-mm`` renders the panel's printed texture on a finer (or coarser) texel grid than the
+scene's 0.03 mm (the rig's ``vary`` of ``panel.texture.texel_mm``), to see how much of the
+remaining error comes from the rig's texture sampling.
 """
 
 from __future__ import annotations
@@ -53,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--on-reject", choices=("nan", "keep"), default=None)
     parser.add_argument("--no-verify", action="store_true")
+    parser.add_argument("--texel-mm", type=float, default=None,
+                        help="texel of the panel's printed texture, mm (scene: 0.03)")
     args = parser.parse_args(argv)
     positions = [float(p) for p in args.positions.split(",")]
     rows, cols = (int(v) for v in args.grid.lower().split("x"))
@@ -72,11 +77,12 @@ def main(argv: list[str] | None = None) -> int:
         options["verify"] = None
     options = PipelineOptions(**options)
 
+    vary = {"panel.texture.texel_mm": args.texel_mm} if args.texel_mm else None
     maps = {"truth": [], "stereo": [], "fused": []}
     tiles = None
     started = time.perf_counter()
     with open_stage("sim://?time_scale=1000") as stage, \
-            VirtualRig("resolution-target", stage=stage, seed=args.seed) as rig:
+            VirtualRig("resolution-target", stage=stage, seed=args.seed, vary=vary) as rig:
         stage.home()
         for position in tqdm(positions, desc="positions", unit="pos", file=sys.stderr):
             stage.move_absolute(position)
@@ -98,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"resolution target, {len(positions)} positions, {rows}x{cols} tiles, robust plane fits; "
           f"on_reject {options.refinement.on_reject}, verify "
-          f"{'off' if options.verify is None else 'on'}; {elapsed:.1f} s\n")
+          f"{'off' if options.verify is None else 'on'}; panel texel "
+          f"{args.texel_mm or 'as the scene'} mm; {elapsed:.1f} s\n")
     print("| commanded um | truth um | stereo um | stereo - truth um | fused um | "
           "fused - truth um | stereo tile spread um |")
     print("|---:|---:|---:|---:|---:|---:|---:|")
