@@ -5,9 +5,14 @@ Stages (each timed with ``time.perf_counter``, reported in ``DepthResult.timings
 ``rectify``
     split the raw frame into its views (:func:`ocfn.calibration.split_views`) and rectify them
     with maps computed once per calibration (:func:`ocfn.rectify.get_rectifier`);
+``setup``
+    the monocular prior loaded (cached after the first run) and the disparity search range;
 ``stereo``
     SGBM disparity with a left-right check over a search range derived from the calibration and
     the working depth range (:mod:`ocfn.stereo`);
+``prefilter``
+    the pre-filter (grey float32, Gaussian blur, local mean removed) of both views, shared by the
+    refinement and the verification when their settings agree;
 ``refine``
     unbiased sub-pixel refinement (:mod:`ocfn.refine`, when ``options.refine``);
 ``verify``
@@ -20,7 +25,10 @@ Stages (each timed with ``time.perf_counter``, reported in ``DepthResult.timings
 ``mono``
     the monocular relative depth ``D_rel`` (:mod:`ocfn.mono`);
 ``fit``, ``confidence``, ``smoothing``, ``interpolation``, ``blend``
-    the fusion, eq. 3–8 (:mod:`ocfn.fusion`).
+    the fusion, eq. 3–8 (:mod:`ocfn.fusion`);
+``fusion_checks``
+    the rest of :func:`ocfn.fusion.fuse` (input validation), so that the stages add up to
+    ``total`` up to a few microseconds of bookkeeping.
 
 Nothing here knows where the frame came from: any frame and calibration that follow the
 contracts (``docs/architecture.md`` §3, ``docs/contracts.md`` §1) work.
@@ -269,19 +277,19 @@ def _run(
     start: float,
     timings: dict[str, float],
 ) -> DepthResult:
-    prior = load_mono(options.mono)  # a bad model fails before the stereo work
-    warnings: list[str] = []
-    try:
-        search = disparity_range(geometry, options.depth_range_mm, calibration.metadata)
-    except ValueError as exc:
-        raise OcfnError(f"disparity search range: {exc}") from exc
-
     def lap(name: str, t0: float) -> float:
         now = time.perf_counter()
         timings[name] = now - t0
         return now
 
     t = time.perf_counter()
+    prior = load_mono(options.mono)  # a bad model fails before the stereo work
+    warnings: list[str] = []
+    try:
+        search = disparity_range(geometry, options.depth_range_mm, calibration.metadata)
+    except ValueError as exc:
+        raise OcfnError(f"disparity search range: {exc}") from exc
+    t = lap("setup", t)
     disparity = compute_disparity(left, right, search, options.stereo)
     t = lap("stereo", t)
     refinement, verify = options.refinement, options.verify
@@ -290,6 +298,7 @@ def _run(
               and (refinement.sigma, refinement.highpass) == (verify.sigma, verify.highpass))
     if shared:
         views = prefilter_pair(left, right, sigma=verify.sigma, highpass=verify.highpass)
+    t = lap("prefilter", t)
     if options.refine:
         disparity = (refine_disparity(*views, disparity, refinement, prefiltered=True) if shared
                      else refine_disparity(left, right, disparity, refinement))
@@ -301,10 +310,10 @@ def _run(
     disparity = remove_small_regions(disparity, min_region_px=options.min_region_px)
     t = lap("clean", t)
     stereo_depth = depth_from_disparity(disparity, geometry)
-    t = lap("depth", t)
     valid = np.isfinite(stereo_depth)
     disparity[~valid] = np.nan  # d + doffs <= 0 has no depth either
     valid_fraction = float(valid.mean())
+    t = lap("depth", t)
     common = dict(
         disparity=disparity,
         rectified_left=left,
@@ -347,7 +356,9 @@ def _run(
         )
     t = lap("mono", t)
     fused = fuse(relative, stereo_depth, mode=options.fusion, kind=prior.kind)
+    fuse_s = time.perf_counter() - t
     timings.update(fused.timings_s)
+    timings["fusion_checks"] = max(0.0, fuse_s - sum(fused.timings_s.values()))
     warnings.extend(fused.warnings)
     timings["total"] = time.perf_counter() - start
     return DepthResult(

@@ -246,28 +246,52 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     valid = np.isfinite(disparity)
     if not valid.any():
         return np.full((h, w), np.nan, np.float32)
-    coeffs = bspline_coefficients(R)
-    # The left view's B-spline derivative at the pixel centres: (c[n+1] - c[n-1]) / 2.
-    grad_l = cv2.filter2D(cv2.filter2D(L, cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT),
-                          cv2.CV_32F, np.array([[-0.5, 0, 0.5]], np.float32),
-                          borderType=cv2.BORDER_REFLECT)
+    pool = _pool()
+    strips = [(r, min(r + _STRIP, h)) for r in range(0, h, _STRIP)]
+    coeffs = [np.empty((h, w), np.float32) for _ in range(4)]
+    grad_l = np.empty((h, w), np.float32)
+    grad_l2 = np.empty((h, w), np.float32)
+    deriv = np.array([[-0.5, 0, 0.5]], np.float32)
+
+    def splines(rows: tuple[int, int]) -> None:
+        # Every filter here runs along x only, so a strip of rows is exactly the whole image's
+        # result on those rows; strips run on all cores (OpenCV's filters are single-threaded).
+        r0, r1 = rows
+        for a, c in zip(coeffs, bspline_coefficients(R[r0:r1]), strict=True):
+            a[r0:r1] = c
+        smooth = cv2.filter2D(L[r0:r1], cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT)
+        # The left view's B-spline derivative at the pixel centres: (c[n+1] - c[n-1]) / 2.
+        g = grad_l[r0:r1]
+        g[...] = cv2.filter2D(smooth, cv2.CV_32F, deriv, borderType=cv2.BORDER_REFLECT)
+        np.multiply(g, g, out=grad_l2[r0:r1])
+
+    splining = [pool.submit(splines, rows) for rows in strips]  # while the spread is built
     d0 = disparity.copy()
     d0[~valid] = 0
     d = d0.copy()
     win = (params.window, params.window)
     active = valid
     if params.max_spread is not None:
-        active = valid & (_local_spread(d0, valid, win) <= params.max_spread)
+        active = valid & _spread_below(d0, valid, win, params.max_spread)
     inside = np.empty((h, w), bool)
     num = np.empty((h, w), np.float32)
     gg = np.empty((h, w), np.float32)
-    strips = [(r, min(r + _STRIP, h)) for r in range(0, h, _STRIP)]
+    ok = np.empty((h, w), bool)
     xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
+    busy = [bool(active[r0:r1].any()) for r0, r1 in strips]
+    ys = _rows(h, w)
+    for job in splining:
+        job.result()
 
-    def terms(rows: tuple[int, int]) -> None:
+    def terms(index: int) -> None:
         # Per-pixel terms of the update for one strip of rows (cache-sized; strips run on
         # all cores since NumPy and OpenCV release the GIL).
-        r0, r1 = rows
+        r0, r1 = strips[index]
+        if not busy[index]:  # no pixel to refine: the terms are zero (exactly as computed)
+            inside[r0:r1] = False
+            num[r0:r1] = 0
+            gg[r0:r1] = 0
+            return
         ds = d[r0:r1]
         # x - d = (x - 1 - floor(d)) + (1 - frac(d)): the integer tap n and the fraction f
         # in (0, 1], without forming x - d in float32 (which would round at ~1e-4 px).
@@ -278,9 +302,7 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         f -= ds
         ins = (n >= 1) & (n <= w - 3) & active[r0:r1]
         inside[r0:r1] = ins
-        ys = np.broadcast_to(np.arange(r0, r1, dtype=np.float32)[:, None], n.shape)
-        ys = np.ascontiguousarray(ys)
-        a0, a1, a2, a3 = (cv2.remap(c, n, ys, cv2.INTER_NEAREST,
+        a0, a1, a2, a3 = (cv2.remap(c, n, ys[r0:r1], cv2.INTER_NEAREST,
                                     borderMode=cv2.BORDER_REPLICATE) for c in coeffs)
         # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' + R'(x - d) = 2g, by Horner
         value = a3 * f
@@ -290,7 +312,8 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         value *= f
         value += a0
         np.subtract(L[r0:r1], value, out=value)
-        g2 = a3 * f
+        g2 = a3
+        g2 *= f
         g2 *= 3
         g2 += a2
         g2 += a2
@@ -306,24 +329,39 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         np.multiply(gg[r0:r1], ds, out=out)
         out -= value
 
-    for _ in range(params.iterations):
-        list(_pool().map(terms, strips))
-        box_num = cv2.boxFilter(num, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        den = cv2.boxFilter(gg, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        ok = inside & (den > 0)
-        den[~ok] = 1
-        step = box_num
-        step /= den
-        step -= d
-        step *= ok
+    def update(index: int, box_num: np.ndarray, den: np.ndarray) -> float:
+        # d += clip(sum_W num / sum_W gg - d) where the window has a gradient; the largest move
+        r0, r1 = strips[index]
+        if not busy[index]:
+            ok[r0:r1] = False
+            return 0.0
+        o = ok[r0:r1]
+        np.greater(den[r0:r1], 0, out=o)
+        o &= inside[r0:r1]
+        dn = den[r0:r1]
+        dn[~o] = 1
+        step = box_num[r0:r1]
+        step /= dn
+        step -= d[r0:r1]
+        step *= o
         np.clip(step, -params.max_change, params.max_change, out=step)
-        d += step
-        if float(np.abs(step).max()) < params.tol:
+        d[r0:r1] += step
+        return float(np.abs(step).max())
+
+    def box(image: np.ndarray, normalize: bool = False) -> np.ndarray:
+        return cv2.boxFilter(image, -1, win, normalize=normalize, borderType=cv2.BORDER_CONSTANT)
+
+    indices = range(len(strips))
+    for _ in range(params.iterations):
+        list(pool.map(terms, indices))
+        box_num, den = pool.map(box, (num, gg))  # two single-threaded filters, two cores
+        moved = max(pool.map(update, indices, [box_num] * len(strips), [den] * len(strips)))
+        if moved < params.tol:
             break
-    texture = cv2.boxFilter(grad_l * grad_l * inside, -1, win, normalize=True,
-                            borderType=cv2.BORDER_CONSTANT)
+    grad_l2 *= inside
+    texture = pool.submit(box, grad_l2, True)
     ref_level = float(np.mean(grad_l[valid] ** 2))
-    ok &= texture >= params.min_texture * ref_level
+    ok &= texture.result() >= params.min_texture * ref_level
     ok &= np.abs(d - d0) <= params.max_change
     if params.on_reject == "keep":
         d[~ok] = disparity[~ok]
@@ -333,19 +371,33 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     return d
 
 
-def _local_spread(d0: np.ndarray, valid: np.ndarray, win: tuple[int, int]) -> np.ndarray:
-    """Standard deviation of the valid start disparities in each window, px."""
+@lru_cache(maxsize=4)
+def _rows(h: int, w: int) -> np.ndarray:
+    """The row coordinate of every pixel, float32 (read-only, cached per size)."""
+    rows = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
+    rows.setflags(write=False)
+    return rows
+
+
+def _spread_below(d0: np.ndarray, valid: np.ndarray, win: tuple[int, int],
+                  max_spread: float) -> np.ndarray:
+    """Whether the standard deviation of the valid start disparities in each window is at most
+    ``max_spread`` px (the three window sums run on two cores)."""
     m = valid.astype(np.float32)
     centred = d0 - np.float32(d0[valid].mean())
     centred *= m
-    n = cv2.boxFilter(m, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    s1 = cv2.boxFilter(centred, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
-    s2 = cv2.boxFilter(centred * centred, -1, win, normalize=False,
-                       borderType=cv2.BORDER_CONSTANT)
+    n, s1, s2 = _pool().map(
+        lambda image: cv2.boxFilter(image, -1, win, normalize=False,
+                                    borderType=cv2.BORDER_CONSTANT),
+        (m, centred, centred * centred))
     n = np.maximum(n, 1)
-    var = s2 / n - (s1 / n) ** 2
-    np.maximum(var, 0, out=var)
-    return np.sqrt(var)
+    s1 /= n
+    s1 *= s1
+    s2 /= n
+    s2 -= s1
+    np.maximum(s2, 0, out=s2)
+    np.sqrt(s2, out=s2)
+    return s2 <= max_spread
 
 
 __all__ = ["RefineParams", "bspline_coefficients", "prefilter", "prefilter_pair",
