@@ -42,6 +42,8 @@ from ocfn.refine import _pool, prefilter_pair
 
 __all__ = ["VerifyParams", "distinct_matches", "match_ratio"]
 
+_STRIP = 128  # rows per work item of the costs (plus half a window either side)
+
 
 class VerifyParams:
     """Settings of :func:`distinct_matches`.
@@ -156,29 +158,45 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                          f"{R.shape}, disparity {disparity.shape}")
     h, w = L.shape
     valid = np.isfinite(disparity)
-    base = np.nan_to_num(disparity, nan=0.0)
-    np.subtract(np.arange(w, dtype=np.float32)[None, :], base, out=base)  # x - d
+    xs = np.arange(w, dtype=np.float32)[None, :]
+    base = np.subtract(xs, disparity)  # x - d, and x where the disparity is unknown
+    unknown = ~valid
+    if unknown.any():
+        base[unknown] = np.broadcast_to(xs, (h, w))[unknown] - np.nan_to_num(disparity[unknown])
     ys = _rows(h, w)
     win = (params.window, params.window)
-
-    def cost(shift: int) -> np.ndarray:
-        # R(x - d - k) is the right view moved by k columns, sampled at x - d: one map for all
-        shifted = _shift_columns(R, shift)
-        warped = cv2.remap(shifted, base, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        warped -= L
-        warped *= warped
-        return cv2.boxFilter(warped, -1, win, normalize=True, borderType=cv2.BORDER_REFLECT)
-
+    half = params.window // 2
     shifts = [0] + [s for k in params.shifts_px for s in (k, -k)]
-    own, *others = _pool().map(cost, shifts)  # OpenCV releases the GIL: both cores
-    nearest = others[0]
-    for c in others[1:]:
-        np.minimum(nearest, c, out=nearest)
+    pool = _pool()
+    # R(x - d - k) is the right view moved by k columns, sampled at x - d: one map for all
+    moved = list(pool.map(lambda k: _shift_columns(R, k), shifts))
     flat = L.ravel()
     level = float(np.dot(flat, flat)) / max(flat.size, 1)
-    textured = nearest > np.float32(1e-12 * max(level, 1e-30))
+    floor = np.float32(1e-12 * max(level, 1e-30))
     ratio = np.full((h, w), np.nan, np.float32)
-    np.divide(own, nearest, out=ratio, where=textured & valid)
+
+    def strip(rows: tuple[int, int]) -> None:
+        # The costs of one strip of rows, computed on the strip and `half` rows either side:
+        # the window sums of the strip's own rows are exactly those of the whole image (the
+        # image border is reflected only where the strip touches it). Strips run on all cores.
+        r0, r1 = rows
+        a0, a1 = max(0, r0 - half), min(h, r1 + half)
+        costs = []
+        for shifted in moved:
+            warped = cv2.remap(shifted, base[a0:a1], ys[a0:a1], cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_REFLECT)
+            warped -= L[a0:a1]
+            warped *= warped
+            box = cv2.boxFilter(warped, -1, win, normalize=True, borderType=cv2.BORDER_REFLECT)
+            costs.append(box[r0 - a0:r1 - a0])
+        own, nearest, *others = costs
+        for c in others:
+            np.minimum(nearest, c, out=nearest)
+        textured = nearest > floor
+        textured &= valid[r0:r1]
+        np.divide(own, nearest, out=ratio[r0:r1], where=textured)
+
+    list(pool.map(strip, [(r, min(r + _STRIP, h)) for r in range(0, h, _STRIP)]))
     return ratio
 
 
