@@ -248,15 +248,29 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         return np.full((h, w), np.nan, np.float32)
     pool = _pool()
     strips = [(r, min(r + _STRIP, h)) for r in range(0, h, _STRIP)]
+    indices = range(len(strips))
+    half = params.window // 2
+    win = (params.window, params.window)
     coeffs = [np.empty((h, w), np.float32) for _ in range(4)]
     grad_l = np.empty((h, w), np.float32)
     grad_l2 = np.empty((h, w), np.float32)
+    d0 = np.empty((h, w), np.float32)
     deriv = np.array([[-0.5, 0, 0.5]], np.float32)
 
-    def splines(rows: tuple[int, int]) -> None:
+    def halo(index: int) -> tuple[int, int, int, int]:
+        # A strip and `half` rows either side: its window sums are exactly the whole image's
+        # on the strip's own rows (the image border counts only where the strip touches it).
+        r0, r1 = strips[index]
+        a0, a1 = max(0, r0 - half), min(h, r1 + half)
+        return a0, a1, r0 - a0, r1 - a0
+
+    def box(image: np.ndarray, normalize: bool = False) -> np.ndarray:
+        return cv2.boxFilter(image, -1, win, normalize=normalize, borderType=cv2.BORDER_CONSTANT)
+
+    def splines(index: int) -> None:
         # Every filter here runs along x only, so a strip of rows is exactly the whole image's
         # result on those rows; strips run on all cores (OpenCV's filters are single-threaded).
-        r0, r1 = rows
+        r0, r1 = strips[index]
         for a, c in zip(coeffs, bspline_coefficients(R[r0:r1]), strict=True):
             a[r0:r1] = c
         smooth = cv2.filter2D(L[r0:r1], cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT)
@@ -264,15 +278,36 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         g = grad_l[r0:r1]
         g[...] = cv2.filter2D(smooth, cv2.CV_32F, deriv, borderType=cv2.BORDER_REFLECT)
         np.multiply(g, g, out=grad_l2[r0:r1])
+        start = d0[r0:r1]
+        start[...] = disparity[r0:r1]
+        start[~valid[r0:r1]] = 0
 
-    splining = [pool.submit(splines, rows) for rows in strips]  # while the spread is built
-    d0 = disparity.copy()
-    d0[~valid] = 0
+    list(pool.map(splines, indices))
     d = d0.copy()
-    win = (params.window, params.window)
     active = valid
     if params.max_spread is not None:
-        active = valid & _spread_below(d0, valid, win, params.max_spread)
+        active = np.empty((h, w), bool)
+        mean = np.float32(d0[valid].mean())
+
+        def spread(index: int) -> None:
+            # active = valid & (std of the valid start disparities in the window <= max_spread)
+            a0, a1, o0, o1 = halo(index)
+            m = valid[a0:a1].astype(np.float32)
+            centred = d0[a0:a1] - mean
+            centred *= m
+            n = np.maximum(box(m)[o0:o1], 1)
+            s1 = box(centred)[o0:o1]
+            s2 = box(centred * centred)[o0:o1]
+            s1 /= n
+            s1 *= s1
+            s2 /= n
+            s2 -= s1
+            np.maximum(s2, 0, out=s2)
+            np.sqrt(s2, out=s2)
+            r0, r1 = strips[index]
+            np.logical_and(valid[r0:r1], s2 <= params.max_spread, out=active[r0:r1])
+
+        list(pool.map(spread, indices))
     inside = np.empty((h, w), bool)
     num = np.empty((h, w), np.float32)
     gg = np.empty((h, w), np.float32)
@@ -280,8 +315,6 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
     busy = [bool(active[r0:r1].any()) for r0, r1 in strips]
     ys = _rows(h, w)
-    for job in splining:
-        job.result()
 
     def terms(index: int) -> None:
         # Per-pixel terms of the update for one strip of rows (cache-sized; strips run on
@@ -329,45 +362,49 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         np.multiply(gg[r0:r1], ds, out=out)
         out -= value
 
-    def update(index: int, box_num: np.ndarray, den: np.ndarray) -> float:
+    def update(index: int) -> float:
         # d += clip(sum_W num / sum_W gg - d) where the window has a gradient; the largest move
         r0, r1 = strips[index]
         if not busy[index]:
             ok[r0:r1] = False
             return 0.0
+        a0, a1, o0, o1 = halo(index)
+        step = box(num[a0:a1])[o0:o1]
+        den = box(gg[a0:a1])[o0:o1]
         o = ok[r0:r1]
-        np.greater(den[r0:r1], 0, out=o)
+        np.greater(den, 0, out=o)
         o &= inside[r0:r1]
-        dn = den[r0:r1]
-        dn[~o] = 1
-        step = box_num[r0:r1]
-        step /= dn
+        den[~o] = 1
+        step /= den
         step -= d[r0:r1]
         step *= o
         np.clip(step, -params.max_change, params.max_change, out=step)
         d[r0:r1] += step
         return float(np.abs(step).max())
 
-    def box(image: np.ndarray, normalize: bool = False) -> np.ndarray:
-        return cv2.boxFilter(image, -1, win, normalize=normalize, borderType=cv2.BORDER_CONSTANT)
-
-    indices = range(len(strips))
     for _ in range(params.iterations):
         list(pool.map(terms, indices))
-        box_num, den = pool.map(box, (num, gg))  # two single-threaded filters, two cores
-        moved = max(pool.map(update, indices, [box_num] * len(strips), [den] * len(strips)))
-        if moved < params.tol:
+        if max(pool.map(update, indices)) < params.tol:
             break
     grad_l2 *= inside
-    texture = pool.submit(box, grad_l2, True)
     ref_level = float(np.mean(grad_l[valid] ** 2))
-    ok &= texture.result() >= params.min_texture * ref_level
-    ok &= np.abs(d - d0) <= params.max_change
-    if params.on_reject == "keep":
-        d[~ok] = disparity[~ok]
-    else:
-        d[~ok] = np.nan
-    d[~valid] = np.nan
+    threshold = params.min_texture * ref_level
+
+    def finish(index: int) -> None:
+        # textured windows, small moves; the rest NaN (or the start value)
+        r0, r1 = strips[index]
+        a0, a1, o0, o1 = halo(index)
+        o = ok[r0:r1]
+        o &= box(grad_l2[a0:a1], True)[o0:o1] >= threshold
+        o &= np.abs(d[r0:r1] - d0[r0:r1]) <= params.max_change
+        ds = d[r0:r1]
+        if params.on_reject == "keep":
+            ds[~o] = disparity[r0:r1][~o]
+        else:
+            ds[~o] = np.nan
+        ds[~valid[r0:r1]] = np.nan
+
+    list(pool.map(finish, indices))
     return d
 
 
@@ -377,27 +414,6 @@ def _rows(h: int, w: int) -> np.ndarray:
     rows = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
     rows.setflags(write=False)
     return rows
-
-
-def _spread_below(d0: np.ndarray, valid: np.ndarray, win: tuple[int, int],
-                  max_spread: float) -> np.ndarray:
-    """Whether the standard deviation of the valid start disparities in each window is at most
-    ``max_spread`` px (the three window sums run on two cores)."""
-    m = valid.astype(np.float32)
-    centred = d0 - np.float32(d0[valid].mean())
-    centred *= m
-    n, s1, s2 = _pool().map(
-        lambda image: cv2.boxFilter(image, -1, win, normalize=False,
-                                    borderType=cv2.BORDER_CONSTANT),
-        (m, centred, centred * centred))
-    n = np.maximum(n, 1)
-    s1 /= n
-    s1 *= s1
-    s2 /= n
-    s2 -= s1
-    np.maximum(s2, 0, out=s2)
-    np.sqrt(s2, out=s2)
-    return s2 <= max_spread
 
 
 __all__ = ["RefineParams", "bspline_coefficients", "prefilter", "prefilter_pair",
