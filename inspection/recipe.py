@@ -151,6 +151,7 @@ class CardSpec:
     segment_factor: int = 4
     segment_tolerance_mm: float = 2.0
     match_window_mm: float = 4.0
+    edge_margin_px: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -536,7 +537,8 @@ def _cards(check: _Checker, data: dict) -> CardSpec | None:
     check.unknown(table, "cards", ("nominal_mm", "tolerance_pct", "frames", "regions", "robust",
                                    "min_area_px", "measure_on", "trim_sigma", "segment",
                                    "segment_factor",
-                                   "segment_tolerance_mm", "match_window_mm"))
+                                   "segment_tolerance_mm", "match_window_mm",
+                                   "edge_margin_px"))
     nominal = table.get("nominal_mm")
     pairs: list[tuple[str, float]] = []
     if not isinstance(nominal, dict) or not nominal:
@@ -566,7 +568,9 @@ def _cards(check: _Checker, data: dict) -> CardSpec | None:
                     segment_tolerance_mm=check.number(table, "segment_tolerance_mm", "cards",
                                                       2.0, lo=0.0, lo_open=True),
                     match_window_mm=check.number(table, "match_window_mm", "cards", 4.0,
-                                                 lo=0.0, lo_open=True))
+                                                 lo=0.0, lo_open=True),
+                    edge_margin_px=check.number(table, "edge_margin_px", "cards", 0.0,
+                                                lo=0.0, hi=1000.0))
 
 
 def _shot(check: _Checker, data: dict) -> ShotSpec:

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from inspection.analysis.edges import trim_occluding_edges
 from inspection.analysis.fitting import find_layers, find_planes, trimmed_plane_fit
 from inspection.errors import RunError
 from inspection.recipe import CardSpec, GridSpec, ShotSpec
@@ -58,7 +59,10 @@ def shot_regions(depth: np.ndarray, protocol: CardSpec | ShotSpec, *, P1: np.nda
     (``"planes"``, also used for single shots). For cards, each plane
     goes to the nominal depth nearest to it when that is within ``match_window_mm`` (less than
     half the spacing of the cards); the fragments of a card (an occluded card shows an L-shaped
-    strip, often split in two) are united. A card with no plane gets a region without a mask
+    strip, often split in two) are united. With ``edge_margin_px`` > 0 each fragment first
+    loses its pixels near an edge onto a farther surface
+    (:func:`~inspection.analysis.edges.trim_occluding_edges`); a card that the margin would
+    empty is measured untrimmed. A card with no plane gets a region without a mask
     (reported as not found). ``truth`` is never used to find or match anything.
     """
     if isinstance(protocol, CardSpec):
@@ -75,11 +79,21 @@ def shot_regions(depth: np.ndarray, protocol: CardSpec | ShotSpec, *, P1: np.nda
         labels = [label for label, _ in protocol.nominal_mm]
         depths = np.array([nominal[label] for label in labels])
         masks: dict[str, np.ndarray] = {}
+        whole: dict[str, np.ndarray] = {}
+        margin = float(getattr(protocol, "edge_margin_px", 0.0))
         for plane in planes:
             k = int(np.argmin(np.abs(depths - plane["depth_mm"])))
             if abs(depths[k] - plane["depth_mm"]) <= protocol.match_window_mm:
                 label = labels[k]
-                masks[label] = masks[label] | plane["mask"] if label in masks else plane["mask"]
+                whole[label] = whole[label] | plane["mask"] if label in whole else plane["mask"]
+                mask = plane["mask"]
+                if margin > 0:  # the outline and the fattened strip beyond it (edges.py)
+                    mask = trim_occluding_edges(mask, depth, layer_mm=plane["depth_mm"],
+                                                margin_px=margin)
+                masks[label] = masks[label] | mask if label in masks else mask
+        for label, mask in masks.items():
+            if not mask.any():  # narrower than the margin everywhere: measure it untrimmed
+                masks[label] = whole[label]
         out = []
         for label in labels:
             region = {"name": f"card-{label}", "label": label, "nominal_mm": nominal[label]}
