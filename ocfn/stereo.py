@@ -41,17 +41,32 @@ _MODES = {
 }
 
 
+#: px: how far outside the working depth range's disparities a match may lie (sub-pixel slack)
+ACCEPT_TOLERANCE_PX = 0.5
+
+
 @dataclass(frozen=True)
 class DisparityRange:
-    """The disparity search range of SGBM, px: ``[min_disparity, min_disparity + num)``."""
+    """The disparity search range of SGBM, px: ``[min_disparity, min_disparity + num)``.
+
+    ``accept_px``, when set, is the interval of disparities the working depth range asked for
+    (``(d_far, d_near)``, px): the search is wider (a margin, rounded out to 16 disparities), and
+    a match in that margin lies outside the working depth range. Such a match is a cost minimum
+    pushed against the edge of the search, the typical false match on a plain surface, so
+    :func:`compute_disparity` drops matches more than ``ACCEPT_TOLERANCE_PX`` outside it.
+    """
 
     min_disparity: int
     num_disparities: int
+    accept_px: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.num_disparities <= 0 or self.num_disparities % 16:
             raise ValueError(
                 f"num_disparities must be a positive multiple of 16, got {self.num_disparities}")
+        if self.accept_px is not None and not self.accept_px[0] <= self.accept_px[1]:
+            raise ValueError(f"accept_px must be (low, high) with low <= high, got "
+                             f"{self.accept_px}")
 
     @property
     def max_disparity(self) -> int:
@@ -137,7 +152,8 @@ def disparity_range(geometry: StereoGeometry, depth_range_mm=None, metadata=None
     """The SGBM search range for a working depth range.
 
     ``d = fx * B / Z - doffs`` (px) at both ends of the range, widened by ``margin_px`` and
-    rounded out to a multiple of 16 disparities.
+    rounded out to a multiple of 16 disparities. The unwidened interval is kept as
+    ``accept_px``: matches outside the working depth range are dropped.
 
     Parameters
     ----------
@@ -169,7 +185,7 @@ def disparity_range(geometry: StereoGeometry, depth_range_mm=None, metadata=None
             f"depth range {zmin}-{zmax} mm needs {num} disparities (fx {geometry.fx_px:.1f} px, "
             f"baseline {geometry.baseline_mm} mm): more than {MAX_NUM_DISPARITIES}; pass a "
             "narrower depth_range_mm")
-    return DisparityRange(lo, num)
+    return DisparityRange(lo, num, accept_px=(d_far, d_near))
 
 
 def _grey_float(image: np.ndarray, name: str) -> np.ndarray:
@@ -271,6 +287,10 @@ def compute_disparity(left: np.ndarray, right: np.ndarray, search: DisparityRang
         invalid |= (xs < 0) | ~(np.abs(back - disp) <= max(params.disp12_max_diff, 0) + 0.5)
     if params.min_texture > 0:
         invalid |= _local_std(l8, params.block_size) < params.min_texture
+    if search.accept_px is not None:
+        low, high = search.accept_px
+        with np.errstate(invalid="ignore"):
+            invalid |= (disp < low - ACCEPT_TOLERANCE_PX) | (disp > high + ACCEPT_TOLERANCE_PX)
     disp[invalid] = np.nan
     return disp
 

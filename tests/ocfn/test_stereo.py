@@ -95,6 +95,25 @@ def test_plane_is_matched_to_a_fraction_of_a_pixel(rng):
     assert np.isnan(disp[:, :16]).all()  # the search window leaves the right view
 
 
+def test_matches_outside_the_working_depth_range_are_dropped(rng):
+    left, right = render(120, 200, 23.4, rng)
+    inside = compute_disparity(left, right, DisparityRange(16, 16, accept_px=(20.0, 26.0)))
+    outside = compute_disparity(left, right, DisparityRange(16, 16, accept_px=(17.0, 22.0)))
+    core = (slice(10, -10), slice(40, -10))
+    assert np.isfinite(inside[core]).mean() > 0.99
+    assert np.isnan(outside[core]).mean() > 0.99  # 23.4 px lies 1.4 px beyond 22 px
+    with pytest.raises(ValueError, match="accept_px"):
+        DisparityRange(16, 16, accept_px=(30.0, 20.0))
+
+
+def test_search_range_remembers_the_working_interval():
+    search = disparity_range(GEO, (190.0, 400.0))
+    low, high = search.accept_px
+    assert low == pytest.approx(GEO.fx_px * 4.0 / 400.0)
+    assert high == pytest.approx(GEO.fx_px * 4.0 / 190.0)
+    assert search.min_disparity < low and search.max_disparity > high
+
+
 def test_input_kinds_accepted(rng):
     left, right = render(80, 120, 20.0, rng)
     search = DisparityRange(16, 16)
