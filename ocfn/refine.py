@@ -270,24 +270,30 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     def splines(index: int) -> None:
         # Every filter here runs along x only, so a strip of rows is exactly the whole image's
         # result on those rows; strips run on all cores (OpenCV's filters are single-threaded).
+        # The filters write straight into the strips of the full-size outputs.
         r0, r1 = strips[index]
-        for a, c in zip(coeffs, bspline_coefficients(R[r0:r1]), strict=True):
-            a[r0:r1] = c
+        c = cv2.filter2D(R[r0:r1], cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT)
+        for j, a in enumerate(coeffs):  # as bspline_coefficients
+            cv2.filter2D(c, cv2.CV_32F, _BASIS[j][None, :], dst=a[r0:r1], anchor=(1, 0),
+                         borderType=cv2.BORDER_REFLECT)
         smooth = cv2.filter2D(L[r0:r1], cv2.CV_32F, _PREFILTER, borderType=cv2.BORDER_REFLECT)
         # The left view's B-spline derivative at the pixel centres: (c[n+1] - c[n-1]) / 2.
         g = grad_l[r0:r1]
-        g[...] = cv2.filter2D(smooth, cv2.CV_32F, deriv, borderType=cv2.BORDER_REFLECT)
+        cv2.filter2D(smooth, cv2.CV_32F, deriv, dst=g, borderType=cv2.BORDER_REFLECT)
         np.multiply(g, g, out=grad_l2[r0:r1])
         start = d0[r0:r1]
         start[...] = disparity[r0:r1]
         start[~valid[r0:r1]] = 0
+        d[r0:r1] = start
 
-    list(pool.map(splines, indices))
-    d = d0.copy()
+    d = np.empty((h, w), np.float32)
+    jobs = [pool.submit(splines, index) for index in indices]
+    mean = np.float32(disparity[valid].mean())  # the same values as d0[valid], meanwhile
+    for job in jobs:
+        job.result()
     active = valid
     if params.max_spread is not None:
         active = np.empty((h, w), bool)
-        mean = np.float32(d0[valid].mean())
 
         def spread(index: int) -> None:
             # active = valid & (std of the valid start disparities in the window <= max_spread)
@@ -307,7 +313,10 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
             r0, r1 = strips[index]
             np.logical_and(valid[r0:r1], s2 <= params.max_spread, out=active[r0:r1])
 
-        list(pool.map(spread, indices))
+        jobs = [pool.submit(spread, index) for index in indices]
+    ref_level = float(np.mean(grad_l[valid] ** 2))  # meanwhile
+    for job in jobs:
+        job.result()
     inside = np.empty((h, w), bool)
     num = np.empty((h, w), np.float32)
     gg = np.empty((h, w), np.float32)
@@ -387,7 +396,6 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         if max(pool.map(update, indices)) < params.tol:
             break
     grad_l2 *= inside
-    ref_level = float(np.mean(grad_l[valid] ** 2))
     threshold = params.min_texture * ref_level
 
     def finish(index: int) -> None:
