@@ -130,13 +130,12 @@ def test_raw_frame_gives_the_same_depth_and_a_summary(scene):
     summary = result.summary()
     assert summary["fit"]["n"] == result.fit["n"] and summary["mono"] == "guided"
     assert set(summary["timings_s"]) >= {
-        "rectify", "stereo", "refine", "verify", "clean", "depth", "mono", "fit", "confidence",
-        "smoothing", "interpolation", "blend", "total",
+        "rectify", "setup", "stereo", "prefilter", "refine", "verify", "clean", "depth", "mono",
+        "fit", "confidence", "smoothing", "interpolation", "blend", "fusion_checks", "total",
     }  # fmt: skip
-    assert (
-        summary["timings_s"]["total"]
-        >= sum(v for k, v in summary["timings_s"].items() if k != "total") * 0.99
-    )
+    # the stages account for the whole run (nothing untimed between them but bookkeeping)
+    stages = sum(v for k, v in summary["timings_s"].items() if k != "total")
+    assert stages * 0.99 <= summary["timings_s"]["total"] <= stages * 1.01 + 0.005
     assert np.array(summary["P1"]).shape == (3, 4) and np.array(summary["R1"]).shape == (3, 3)
     assert 0 < summary["valid_fraction"] <= 1
 

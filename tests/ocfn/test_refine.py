@@ -158,3 +158,27 @@ def test_rejected_pixels_do_not_bias_region_means_by_default(rng):
     assert abs(np.nanmean(default[region]) - 20.3) < 0.002
     kept = refine_disparity(left, right, start, RefineParams(on_reject="keep"))
     assert np.nanmean(kept[region]) - 20.3 > 0.02
+
+
+@pytest.mark.parametrize(
+    "params", [RefineParams(), RefineParams(on_reject="keep", max_spread=None)]
+)
+def test_result_does_not_depend_on_the_row_strips(rng, monkeypatch, params):
+    # The work runs per strip of rows with half a window either side: a strip height that
+    # puts strip borders inside every window, and a single strip, must agree to rounding.
+    import ocfn.refine as refine
+
+    yy = np.mgrid[:90, :150][0]
+    truth = (20.3 + 0.02 * yy).astype(np.float32)  # a slope along y crosses the strip borders
+    left, right = render(90, 150, truth, rng, noise=2.0)
+    start = np.round(truth * 4) / 4
+    start[30:40, 50:60] = 23.0  # an edge for the spread test
+    start[60:75, :] = np.nan  # strips without anything to refine
+    monkeypatch.setattr(refine, "_STRIP", 1000)
+    whole = refine_disparity(left, right, start, params)
+    for rows in (5, 13):
+        monkeypatch.setattr(refine, "_STRIP", rows)
+        strips = refine_disparity(left, right, start, params)
+        assert np.array_equal(np.isnan(strips), np.isnan(whole))
+        np.testing.assert_allclose(strips, whole, rtol=0, atol=1e-5)
+    assert np.isfinite(whole).mean() > 0.5

@@ -117,3 +117,20 @@ def test_prefiltered_views_give_the_same_result(rng):
         match_ratio(left, right, start, prefiltered=True)
     with pytest.raises(FrameError, match="float32"):
         refine_disparity(left, right, start, prefiltered=True)
+
+
+def test_ratio_does_not_depend_on_the_row_strips(rng, monkeypatch):
+    # the costs run per strip of rows with half a window either side
+    import ocfn.verify as verify
+
+    left, right = textured_pair(rng)
+    disparity = np.full(left.shape, 12.0, np.float32)
+    disparity[40:60, 50:120] = 15.0  # wrong matches
+    disparity[:, :20] = np.nan
+    monkeypatch.setattr(verify, "_STRIP", 1000)
+    whole = match_ratio(left, right, disparity)
+    for rows in (3, 16):
+        monkeypatch.setattr(verify, "_STRIP", rows)
+        strips = match_ratio(left, right, disparity)
+        assert np.array_equal(np.isnan(strips), np.isnan(whole))
+        np.testing.assert_allclose(strips, whole, rtol=1e-5, atol=1e-7)
