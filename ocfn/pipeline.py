@@ -50,7 +50,7 @@ from ocfn.io import to_grey
 from ocfn.mono import load_mono
 from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
 from ocfn.refine import RefineParams, prefilter_pair, refine_disparity
-from ocfn.stereo import StereoParams, compute_disparity, disparity_range
+from ocfn.stereo import StereoParams, compute_disparity, disparity_range, within_working_range
 from ocfn.verify import VerifyParams, distinct_matches
 
 __all__ = ["PipelineOptions", "DepthResult", "run_pipeline", "run_pipeline_rectified"]
@@ -306,6 +306,7 @@ def _run(
     if verify is not None:
         disparity = (distinct_matches(*views, disparity, verify, prefiltered=True) if shared
                      else distinct_matches(left, right, disparity, verify))
+    disparity = within_working_range(disparity, search)
     t = lap("verify", t)
     disparity = remove_small_regions(disparity, min_region_px=options.min_region_px)
     t = lap("clean", t)

@@ -52,8 +52,8 @@ class DisparityRange:
     ``accept_px``, when set, is the interval of disparities the working depth range asked for
     (``(d_far, d_near)``, px): the search is wider (a margin, rounded out to 16 disparities), and
     a match in that margin lies outside the working depth range. Such a match is a cost minimum
-    pushed against the edge of the search, the typical false match on a plain surface, so
-    :func:`compute_disparity` drops matches more than ``ACCEPT_TOLERANCE_PX`` outside it.
+    pushed against the edge of the search, the typical false match on a plain surface:
+    :func:`within_working_range` drops matches more than ``ACCEPT_TOLERANCE_PX`` outside it.
     """
 
     min_disparity: int
@@ -287,12 +287,35 @@ def compute_disparity(left: np.ndarray, right: np.ndarray, search: DisparityRang
         invalid |= (xs < 0) | ~(np.abs(back - disp) <= max(params.disp12_max_diff, 0) + 0.5)
     if params.min_texture > 0:
         invalid |= _local_std(l8, params.block_size) < params.min_texture
+    disp[invalid] = np.nan
+    return disp
+
+
+def within_working_range(disparity: np.ndarray, search: DisparityRange) -> np.ndarray:
+    """Drop matches more than ``ACCEPT_TOLERANCE_PX`` outside ``search.accept_px``.
+
+    Apply it after the sub-pixel refinement and the verification, not before: those stages
+    reject pixels whose window straddles a disparity jump, and a false match at the edge of the
+    search is such a jump for its (also false) neighbours. Dropped first, it would let them pass.
+
+    Parameters
+    ----------
+    disparity : ndarray, shape (H, W), float32, px
+        NaN where unknown.
+    search : DisparityRange
+        With ``accept_px`` (as :func:`disparity_range` returns it); without, nothing is dropped.
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32, px
+        A copy with the out-of-range matches set to NaN.
+    """
+    out = np.array(disparity, dtype=np.float32, copy=True)
     if search.accept_px is not None:
         low, high = search.accept_px
         with np.errstate(invalid="ignore"):
-            invalid |= (disp < low - ACCEPT_TOLERANCE_PX) | (disp > high + ACCEPT_TOLERANCE_PX)
-    disp[invalid] = np.nan
-    return disp
+            out[(out < low - ACCEPT_TOLERANCE_PX) | (out > high + ACCEPT_TOLERANCE_PX)] = np.nan
+    return out
 
 
 def _local_std(image: np.ndarray, size: int) -> np.ndarray:
@@ -335,4 +358,5 @@ __all__ = [
     "prepare_pair",
     "require_matches",
     "valid_fraction",
+    "within_working_range",
 ]

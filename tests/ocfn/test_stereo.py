@@ -16,6 +16,7 @@ from ocfn.stereo import (
     prepare_pair,
     require_matches,
     valid_fraction,
+    within_working_range,
 )
 
 
@@ -97,8 +98,11 @@ def test_plane_is_matched_to_a_fraction_of_a_pixel(rng):
 
 def test_matches_outside_the_working_depth_range_are_dropped(rng):
     left, right = render(120, 200, 23.4, rng)
-    inside = compute_disparity(left, right, DisparityRange(16, 16, accept_px=(20.0, 26.0)))
-    outside = compute_disparity(left, right, DisparityRange(16, 16, accept_px=(17.0, 22.0)))
+    disp = compute_disparity(left, right, DisparityRange(16, 16))
+    inside = within_working_range(disp, DisparityRange(16, 16, accept_px=(20.0, 26.0)))
+    outside = within_working_range(disp, DisparityRange(16, 16, accept_px=(17.0, 22.0)))
+    assert np.array_equal(within_working_range(disp, DisparityRange(16, 16)), disp,
+                          equal_nan=True)
     core = (slice(10, -10), slice(40, -10))
     assert np.isfinite(inside[core]).mean() > 0.99
     assert np.isnan(outside[core]).mean() > 0.99  # 23.4 px lies 1.4 px beyond 22 px
