@@ -73,7 +73,17 @@ def read_frame(path: str | os.PathLike) -> np.ndarray:
     return to_grey(image, name=str(p))
 
 
-def _atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+#: the process's umask, read once at import (os.umask can only be read by setting it)
+_UMASK = _current_umask()
+
+
+def write_atomic(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``.
 
     The temporary name is hidden and ends in ``.tmp`` + the target's suffix (writers such as
@@ -87,6 +97,8 @@ def _atomic_write(path: str | os.PathLike, write: Callable[[Path], None]) -> Pat
         write(Path(tmp))
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
+        # mkstemp makes the file private (0600); give it the permissions a plain open() would
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -101,7 +113,7 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
     never half-written. Missing parent folders are created.
     """
     payload = memoryview(data)
-    return _atomic_write(path, lambda tmp: tmp.write_bytes(payload))
+    return write_atomic(path, lambda tmp: tmp.write_bytes(payload))
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
@@ -129,7 +141,7 @@ def write_float_tiff(path: str | os.PathLike, data: np.ndarray) -> Path:
         if not cv2.imwrite(str(tmp), data):
             raise OSError(f"{path}: OpenCV could not write the TIFF")
 
-    return _atomic_write(path, write)
+    return write_atomic(path, write)
 
 
 def read_float_tiff(path: str | os.PathLike) -> np.ndarray:
@@ -222,10 +234,11 @@ def write_pfm(path: str | os.PathLike, data: np.ndarray, *, nan_to_inf: bool = T
         data = np.where(np.isnan(data), np.float32(np.inf), data)
     h, w = data.shape
     payload = b"Pf\n%d %d\n-1.0\n" % (w, h) + data[::-1].astype("<f4").tobytes()
-    return _atomic_write(path, lambda tmp: tmp.write_bytes(payload))
+    return write_atomic(path, lambda tmp: tmp.write_bytes(payload))
 
 
 __all__ = [
+    "write_atomic",
     "write_bytes_atomic",
     "write_text_atomic",
     "read_float_tiff",

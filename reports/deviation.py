@@ -9,12 +9,12 @@ camera), negative below. Flatness is the peak-to-valley of the deviations.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from ocfn.io import write_bytes_atomic
 
 
 @dataclass(frozen=True)
@@ -237,19 +237,8 @@ def write_ply(path: Path, points: np.ndarray, colors: np.ndarray, *,
         packed["v"] = faces
         face_bytes = packed.tobytes()
     header.append("end_header")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(("\n".join(header) + "\n").encode("ascii"))
-            handle.write(vertex.tobytes())
-            handle.write(face_bytes)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    data = ("\n".join(header) + "\n").encode("ascii") + vertex.tobytes() + face_bytes
+    return write_bytes_atomic(path, data)
 
 
 __all__ = ["DeviationMap", "back_project", "grid_mesh", "plane_deviation", "region_mask",

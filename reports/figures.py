@@ -8,8 +8,6 @@ rasterise it (reportlab 4 has no bitmap backend of its own without cairo), else 
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,6 +15,7 @@ import numpy as np
 from reportlab.graphics.shapes import Drawing, Line, PolyLine, Rect, String
 from reportlab.lib import colors
 
+from ocfn.io import write_atomic
 from reports.colors import deviation_rgb
 
 FONT = "Helvetica"
@@ -305,19 +304,11 @@ def save_drawing(drawing: Drawing, stem: Path) -> Path:
             image = document[0].render(scale=200 / 72).to_pil()
         finally:
             document.close()
-        path = stem.with_suffix(".png")
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-        os.close(fd)
-        image.save(tmp, format="PNG")
-    else:
-        from reportlab.graphics import renderSVG
+        return write_atomic(stem.with_suffix(".png"), lambda tmp: image.save(tmp, format="PNG"))
+    from reportlab.graphics import renderSVG
 
-        path = stem.with_suffix(".svg")
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".svg", dir=path.parent)
-        os.close(fd)
-        renderSVG.drawToFile(drawing, tmp)
-    os.replace(tmp, path)
-    return path
+    return write_atomic(stem.with_suffix(".svg"),
+                        lambda tmp: renderSVG.drawToFile(drawing, str(tmp)))
 
 
 __all__ = ["Axes", "card_error_drawing", "deviation_colorbar", "depth_colorbar", "nice_ticks",

@@ -7,8 +7,6 @@ after layout, so :class:`NumberedCanvas` keeps each page's state and draws the f
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +17,8 @@ from reportlab.lib.styles import ParagraphStyle, getSampleStyleSheet
 from reportlab.lib.units import mm
 from reportlab.pdfgen import canvas
 from reportlab.platypus import Image, Paragraph, SimpleDocTemplate, Table, TableStyle
+
+from ocfn.io import write_atomic
 
 PAGE_W, PAGE_H = A4
 MARGIN = 16 * mm
@@ -161,23 +161,17 @@ class NumberedCanvas(canvas.Canvas):
 
 def write_pdf(path: Path, story: list, *, run_id: str, title: str) -> Path:
     """Lay out ``story`` into a PDF at ``path``, atomically (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".pdf", dir=path.parent)
-    os.close(fd)
     canvas_class = type("ReportCanvas", (NumberedCanvas,), {"run_id": run_id, "title": title})
-    try:
+
+    def build(tmp: Path) -> None:
         document = SimpleDocTemplate(
-            tmp, pagesize=A4, leftMargin=MARGIN, rightMargin=MARGIN, topMargin=MARGIN + 2 * mm,
-            bottomMargin=MARGIN, title=f"{title}: {run_id}", author="OCFN Inspect",
-            subject="acceptance report",
+            str(tmp), pagesize=A4, leftMargin=MARGIN, rightMargin=MARGIN,
+            topMargin=MARGIN + 2 * mm, bottomMargin=MARGIN, title=f"{title}: {run_id}",
+            author="OCFN Inspect", subject="acceptance report",
         )
         document.build(story, canvasmaker=canvas_class)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+
+    return write_atomic(path, build)
 
 
 __all__ = ["FRAME_W", "STYLES", "fmt", "grid_table", "image", "paragraph", "verdict_table",

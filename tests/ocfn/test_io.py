@@ -117,3 +117,11 @@ def test_real_middlebury_pfm():
     assert known.mean() * 100 == pytest.approx(99.66, abs=0.01)
     mask = cv2.imread(str(DATA / "stereo" / "mb2014Q-Adirondack" / "mask0nocc.png"), 0)
     assert np.array_equal(mask == 0, ~known)
+
+
+def test_atomic_writes_get_ordinary_permissions(tmp_path):
+    from ocfn import io
+
+    target = io.write_bytes_atomic(tmp_path / "report.bin", b"x")
+    assert target.stat().st_mode & 0o777 == 0o666 & ~io._UMASK
+    assert [p.name for p in tmp_path.iterdir()] == ["report.bin"]
