@@ -8,27 +8,12 @@ import pytest
 from ocfn.errors import FrameError
 from ocfn.refine import RefineParams, bspline_coefficients, refine_disparity
 from ocfn.stereo import DisparityRange, compute_disparity
-
-
-def texture(rng, n=300, fmax=1.2):
-    """A band-limited random texture as a function of (x, y): exact at any position."""
-    ang = rng.uniform(0, 2 * np.pi, n)
-    freq = fmax * np.sqrt(rng.uniform(0.02, 1, n))
-    u, v, ph = freq * np.cos(ang), freq * np.sin(ang), rng.uniform(0, 2 * np.pi, n)
-    amp = rng.uniform(0.5, 1, n)
-
-    def at(x, y):
-        out = np.zeros(np.broadcast(x, y).shape)
-        for k in range(n):
-            out += amp[k] * np.cos(u[k] * x + v[k] * y + ph[k])
-        return out
-
-    return at
+from tests.ocfn.synthetic import band_limited_texture
 
 
 def render(h, w, right_disparity, rng, *, noise=0.0, gain=1.0, offset=0.0):
     """12-bit pair; ``right(x) = texture(x + d_R(x))`` with d_R on the right view's grid."""
-    tex = texture(rng)
+    tex = band_limited_texture(rng)
     yy, xx = np.mgrid[:h, :w].astype(np.float64)
     left, right = tex(xx, yy), tex(xx + right_disparity, yy)
     sd = left.std()
@@ -139,7 +124,7 @@ def test_rejected_pixels_do_not_bias_region_means_by_default(rng):
     # a textured plane at 20.3 px with a textureless band on the object (scene x 80..160, soft
     # edges): the refinement cannot refine the band, where an SGBM-like start is 0.2 px off;
     # kept, those start values bias the region's mean
-    tex = texture(rng)
+    tex = band_limited_texture(rng)
     yy, xx = np.mgrid[:80, :200].astype(np.float64)
     scale = 400.0 / tex(xx, yy).std()
 

@@ -18,22 +18,7 @@ from ocfn.stereo import (
     valid_fraction,
     within_working_range,
 )
-
-
-def texture(h, w, rng, n=300, fmax=1.2):
-    """A band-limited random texture as a function of (x, y): exact at any position."""
-    ang = rng.uniform(0, 2 * np.pi, n)
-    freq = fmax * np.sqrt(rng.uniform(0.02, 1, n))
-    u, v, ph = freq * np.cos(ang), freq * np.sin(ang), rng.uniform(0, 2 * np.pi, n)
-    amp = rng.uniform(0.5, 1, n)
-
-    def at(x, y):
-        out = np.zeros(np.broadcast(x, y).shape)
-        for k in range(n):
-            out += amp[k] * np.cos(u[k] * x + v[k] * y + ph[k])
-        return out
-
-    return at
+from tests.ocfn.synthetic import band_limited_texture
 
 
 def render(h, w, disparity, rng, *, right_disparity=None):
@@ -43,7 +28,7 @@ def render(h, w, disparity, rng, *, right_disparity=None):
     (``right_disparity``, default ``disparity``): point ``x_l`` of the left view appears at
     ``x_l - d``.
     """
-    tex = texture(h, w, rng)
+    tex = band_limited_texture(rng)
     yy, xx = np.mgrid[:h, :w].astype(np.float64)
     d_r = disparity if right_disparity is None else right_disparity
     left, right = tex(xx, yy), tex(xx + d_r, yy)
