@@ -20,21 +20,9 @@ from inspection.plans import (
     sweep_plan,
 )
 from inspection.recipe import CaptureSpec, SweepSpec, parse_recipe
+from tests.helpers.recipes import make_recipe
 
-SWEEP = """
-name = "mini"
-kind = "stage_sweep"
-[rig.camera]
-type = "virtual"
-scene = "resolution-target"
-[rig.stage]
-url = "sim://"
-[sweep]
-start_mm = 5.0
-step_um = 30.0
-count = 4
-settle_s = 0.1
-"""
+SWEEP = make_recipe(sweep={"settle_s": 0.1})
 
 
 def test_sweep_plan_messages_in_order():

@@ -8,28 +8,13 @@ import pytest
 
 from inspection.errors import RecipeError
 from inspection.recipe import CardSpec, SweepSpec, load_recipe, parse_recipe
+from tests.helpers.recipes import make_recipe
 
 ROOT = Path(__file__).resolve().parents[2]
 
-SWEEP = """
-name = "mini"
-kind = "stage_sweep"
-[rig]
-calibration = "from-camera"
-[rig.camera]
-type = "virtual"
-scene = "resolution-target"
-seed = 3
-[rig.stage]
-url = "sim://"
-[sweep]
-start_mm = 5.0
-step_um = 30.0
-count = 4
-[acceptance]
-slope = { within = [0.98, 1.02] }
-residual_rms_um = { max = 3.0, unit = "µm" }
-"""
+SWEEP = make_recipe(rig={"calibration": "from-camera", "camera": {"seed": 3}},
+                    acceptance={"slope": {"within": [0.98, 1.02]},
+                                "residual_rms_um": {"max": 3.0, "unit": "µm"}})
 
 
 def test_bundled_recipes_parse():

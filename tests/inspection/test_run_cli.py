@@ -15,32 +15,11 @@ import pandas as pd
 import pytest
 
 from inspection.cli import main
+from tests.helpers.recipes import mini_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 
-MINI = """
-name = "mini-sweep"
-kind = "stage_sweep"
-[rig]
-calibration = "from-camera"
-[rig.camera]
-type = "virtual"
-scene = "resolution-target"
-seed = 4
-[rig.stage]
-url = "sim://?time_scale=20"
-[ocfn]
-depth_range_mm = [180.0, 250.0]
-[sweep]
-start_mm = 0.0
-step_um = 30.0
-count = 3
-settle_s = 0.0
-[sweep.regions]
-box_px = [300, 300, 600, 600]
-rows = 2
-cols = 2
-"""
+MINI = mini_sweep(rig={"stage": {"url": "sim://?time_scale=20"}})
 
 
 def test_dry_run_of_the_bundled_sweep(capsys):

@@ -15,32 +15,15 @@ from inspection.plans import Message, plan_for
 from inspection.recipe import parse_recipe
 from inspection.runner import RunContext, Runner, execute
 from inspection.store import RunStore
+from tests.helpers.recipes import make_recipe
 
 H, W, F = 48, 64, 60.0
 P1 = np.array([[F, 0, W / 2, 0], [0, F, H / 2, 0], [0, 0, 1, 0]], dtype=np.float64)
 
-RECIPE = """
-name = "fake-sweep"
-kind = "stage_sweep"
-[rig.camera]
-type = "virtual"
-scene = "resolution-target"
-seed = 5
-[rig.stage]
-url = "sim://"
-[sweep]
-start_mm = 5.0
-step_um = 30.0
-count = 5
-settle_s = 0.0
-frames_per_step = 2
-[sweep.regions]
-box_px = [8, 8, 48, 32]
-rows = 2
-cols = 3
-[acceptance]
-slope = { within = [0.9, 1.1] }
-"""
+RECIPE = make_recipe(name="fake-sweep", rig={"camera": {"seed": 5}},
+                     sweep={"count": 5, "settle_s": 0.0, "frames_per_step": 2,
+                            "regions": {"box_px": [8, 8, 48, 32], "rows": 2, "cols": 3}},
+                     acceptance={"slope": {"within": [0.9, 1.1]}})
 
 
 class FakeStage:

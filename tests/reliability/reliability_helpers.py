@@ -11,32 +11,12 @@ import hashlib
 import sys
 from pathlib import Path
 
+from tests.helpers.recipes import mini_sweep
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "reports"))  # runfolder: synthetic run folders
 
-MINI = """
-name = "mini-sweep"
-kind = "stage_sweep"
-[rig]
-calibration = "from-camera"
-[rig.camera]
-type = "virtual"
-scene = "resolution-target"
-seed = 4
-[rig.stage]
-url = "sim://?time_scale=50"
-[ocfn]
-depth_range_mm = [180.0, 250.0]
-[sweep]
-start_mm = 0.0
-step_um = 30.0
-count = 3
-settle_s = 0.0
-[sweep.regions]
-box_px = [300, 300, 600, 600]
-rows = 2
-cols = 2
-"""
+MINI = mini_sweep()
 
 
 def hashes(folder: Path) -> dict[str, str]:

@@ -12,12 +12,13 @@ import pytest
 from reliability_helpers import MINI, ROOT, hashes, no_traceback
 
 from inspection.cli import main
+from tests.helpers.recipes import mini_sweep
 
 
 def test_item12_a_recipe_that_is_not_utf8(tmp_path, capsys):
     recipe = tmp_path / "latin1.toml"
-    recipe.write_bytes(MINI.replace('name = "mini-sweep"', 'name = "mini"\ndescription = "d\xe9p"')
-                       .encode("latin-1"))
+    # name, kind, then the description: its 0xe9 stands on line 3
+    recipe.write_bytes(mini_sweep(name="mini", description="d\xe9p").encode("latin-1"))
     assert main(["run", "--dry-run", str(recipe)]) == 2
     err = capsys.readouterr().err
     no_traceback(err)
