@@ -7,13 +7,13 @@ from dataclasses import replace
 import cv2
 import numpy as np
 import pytest
-from test_pipeline import B_MM, F_PX, render_view
 
 from ocfn.autorange import allowed_disparities, coarse_disparity, find_search_range
 from ocfn.calibration import Calibration
 from ocfn.pipeline import PipelineOptions, run_pipeline_rectified
 from ocfn.rectified_calib import rectified_calibration
 from ocfn.rectify import rectified_geometry
+from tests.helpers.stereo_scene import B_MM, F_PX, render_view
 
 SIZE = (640, 480)
 

@@ -7,11 +7,12 @@ import json
 import cv2
 import numpy as np
 import pytest
-from test_pipeline import _mean_model, calibration, raw_frame  # tests/ocfn is on sys.path
 
 from inspection.cli import main
 from ocfn.calibration import save_calibration
 from ocfn.io import read_float_tiff, read_pfm
+from tests.helpers.onnx_models import mean_model
+from tests.helpers.stereo_scene import calibration, raw_frame
 
 OUTPUTS = {"depth.tiff", "stereo_depth.tiff", "confidence.tiff", "disparity.pfm", "summary.json"}
 
@@ -27,13 +28,6 @@ def files(tmp_path_factory, request):
     cv2.imwrite(str(folder / "left.png"), left)
     cv2.imwrite(str(folder / "right.png"), right)
     return folder, truth
-
-
-@pytest.fixture(scope="module")
-def scene():
-    from test_pipeline import scene as make_scene
-
-    return make_scene.__wrapped__()
 
 
 def _run(*argv):
@@ -127,7 +121,7 @@ def test_stereo_free_result_with_a_model_and_an_error_without(files, tmp_path, c
     calib = folder / "calibration.json"
     assert _run(flat, "--calib", calib, "--out", tmp_path / "a", "--no-refine") == 2
     assert "no valid disparity" in capsys.readouterr().err
-    model = _mean_model(tmp_path / "mean.onnx")
+    model = mean_model(tmp_path / "mean.onnx")
     out = tmp_path / "b"
     assert _run(flat, "--calib", calib, "--out", out, "--mono", f"onnx:{model}") == 0
     assert "warning: no stereo match" in capsys.readouterr().err

@@ -7,7 +7,6 @@ import json
 import cv2
 import numpy as np
 import pytest
-from test_pipeline import B_MM, F_PX, HEIGHT, WIDTH, calibration, raw_frame
 
 from inspection.cameras.folder import FolderCamera
 from inspection.cli import main
@@ -15,13 +14,7 @@ from ocfn.calibration import save_calibration
 from ocfn.errors import CalibrationError
 from ocfn.io import read_float_tiff
 from ocfn.rectified_calib import load_any_calibration
-
-
-@pytest.fixture(scope="module")
-def scene():
-    from test_pipeline import scene as make_scene
-
-    return make_scene.__wrapped__()
+from tests.helpers.stereo_scene import B_MM, F_PX, HEIGHT, WIDTH, calibration, raw_frame
 
 
 def _run(*argv):

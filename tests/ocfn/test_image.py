@@ -7,7 +7,6 @@ from dataclasses import replace
 import cv2
 import numpy as np
 import pytest
-from test_pipeline import calibration, raw_frame, scene  # noqa: F401  (tests/ocfn on sys.path)
 
 from ocfn.errors import FrameError
 from ocfn.image import (
@@ -21,6 +20,7 @@ from ocfn.image import (
 from ocfn.io import read_image
 from ocfn.mono.base import as_grey_float
 from ocfn.pipeline import PipelineOptions, run_pipeline
+from tests.helpers.stereo_scene import calibration, raw_frame
 
 
 def test_normalise_divides_by_the_declared_full_scale_and_saturates_above_it():
@@ -85,7 +85,7 @@ def test_png_sbit_round_trip(tmp_path):
     assert png_significant_bits(plain) is None
 
 
-def test_a_hot_pixel_changes_the_depth_less_than_the_sensor_noise_does(scene):  # noqa: F811
+def test_a_hot_pixel_changes_the_depth_less_than_the_sensor_noise_does(scene):
     left, right, truth = scene  # 12-bit data (400..3400) in uint16
     cal = replace(calibration(), metadata={"depth_range_mm": [200.0, 400.0], "bit_depth": 12})
     options = PipelineOptions(refine=False)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import onnx
 import pytest
 from onnx import TensorProto, helper
 
@@ -22,24 +21,7 @@ from ocfn.mono import (
     preprocess,
 )
 from ocfn.mono.onnx import IMAGENET_MEAN, IMAGENET_STD, _session, network_size
-
-
-def _save(graph, path: Path) -> Path:
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 8
-    onnx.checker.check_model(model)
-    onnx.save(model, path)
-    return path
-
-
-def _mean_model(path: Path, *, input_name="image", size=("H", "W"), rank=4, out_dims=None):
-    """A stand-in for Depth Anything: ``depth = mean over channels of image``, shape (1, H, W)."""
-    in_shape = [1, 3, *size] if rank == 4 else [3, *size]
-    x = helper.make_tensor_value_info(input_name, TensorProto.FLOAT, in_shape)
-    y = helper.make_tensor_value_info("depth", TensorProto.FLOAT, out_dims or [1, *size])
-    axes = helper.make_tensor("axes", TensorProto.INT64, [1], [1 if rank == 4 else 0])
-    node = helper.make_node("ReduceMean", [input_name, "axes"], ["depth"], keepdims=0)
-    return _save(helper.make_graph([node], "mean", [x], [y], initializer=[axes]), path)
+from tests.helpers.onnx_models import mean_model, save_model
 
 
 def _identity_model(path: Path) -> Path:
@@ -47,7 +29,7 @@ def _identity_model(path: Path) -> Path:
     x = helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, "H", "W"])
     y = helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, 3, "H", "W"])
     node = helper.make_node("Identity", ["image"], ["depth"])
-    return _save(helper.make_graph([node], "identity", [x], [y]), path)
+    return save_model(helper.make_graph([node], "identity", [x], [y]), path)
 
 
 @pytest.fixture(autouse=True)
@@ -84,7 +66,7 @@ def test_preprocess_normalises_grey_to_three_imagenet_channels():
 
 
 def test_onnx_prior_runs_the_real_session_and_resizes_back(tmp_path):
-    path = _mean_model(tmp_path / "mean.onnx")
+    path = mean_model(tmp_path / "mean.onnx")
     prior = load_mono(f"onnx:{path}")
     assert isinstance(prior, MonoDepth) and prior.kind == "inverse_depth"
     image = np.zeros((60, 80), dtype=np.uint8)
@@ -98,7 +80,7 @@ def test_onnx_prior_runs_the_real_session_and_resizes_back(tmp_path):
 
 
 def test_colour_and_fixed_size_models_are_accepted(tmp_path):
-    path = _mean_model(tmp_path / "fixed.onnx", size=(518, 518))
+    path = mean_model(tmp_path / "fixed.onnx", size=(518, 518))
     prior = OnnxPrior(path)
     colour = np.full((50, 70, 3), 200, dtype=np.uint8)
     depth = prior.predict(colour)
@@ -109,14 +91,14 @@ def test_colour_and_fixed_size_models_are_accepted(tmp_path):
 
 
 def test_session_is_created_once_per_path(tmp_path):
-    path = _mean_model(tmp_path / "mean.onnx")
+    path = mean_model(tmp_path / "mean.onnx")
     first = OnnxPrior(path)
     second = OnnxPrior(str(path))
     assert first._session is second._session is _session(path)
 
 
 def test_model_path_from_the_environment(tmp_path, monkeypatch):
-    path = _mean_model(tmp_path / "env.onnx")
+    path = mean_model(tmp_path / "env.onnx")
     monkeypatch.setenv(MODEL_ENV, str(path))
     assert load_mono("onnx").path == path
     monkeypatch.delenv(MODEL_ENV)
@@ -134,10 +116,10 @@ def test_missing_and_malformed_model_files(tmp_path):
 
 
 def test_wrong_input_name_and_rank(tmp_path):
-    named = _mean_model(tmp_path / "named.onnx", input_name="frame")
+    named = mean_model(tmp_path / "named.onnx", input_name="frame")
     with pytest.raises(ModelError, match=r"named.onnx has inputs \['frame'\].*'image'"):
         OnnxPrior(named)
-    rank3 = _mean_model(tmp_path / "rank3.onnx", rank=3, out_dims=["H", "W"])
+    rank3 = mean_model(tmp_path / "rank3.onnx", rank=3, out_dims=["H", "W"])
     with pytest.raises(ModelError, match=r"rank3.onnx input 'image' has shape .*\(1, 3, H, W\)"):
         OnnxPrior(rank3)
 
@@ -158,7 +140,7 @@ def test_non_finite_model_output(tmp_path):
         helper.make_node("Log", ["mean"], ["depth"]),  # log(0) = -inf everywhere
     ]
     graph = helper.make_graph(nodes, "log0", [x], [y], initializer=[axes])
-    prior = OnnxPrior(_save(graph, tmp_path / "log0.onnx"))
+    prior = OnnxPrior(save_model(graph, tmp_path / "log0.onnx"))
     with pytest.raises(ModelError, match="log0.onnx returned NaN or inf"):
         prior.predict(np.zeros((20, 20), np.uint8))
 

@@ -4,98 +4,24 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper
 
 from ocfn.calibration import Calibration
 from ocfn.errors import FrameError, ModelError, NoStereoMatchesError
 from ocfn.pipeline import DepthResult, PipelineOptions, run_pipeline, run_pipeline_rectified
-
-F_PX, B_MM = 2400.0, 4.0
-WIDTH, HEIGHT = 192, 144
-
-
-def render_view(planes, texture, *, shift_mm: float, size=(WIDTH, HEIGHT), f_px=F_PX):
-    """Ray-cast fronto-parallel textured rectangles; the nearest one wins per pixel.
-
-    ``planes``: ``(z_mm, (x0, y0, x1, y1) mm)``, the first entry the background (unbounded).
-    ``shift_mm``: camera centre on the x axis (0 left, B right). Returns image and depth.
-    """
-    texels_per_mm = 16.0 * f_px / F_PX  # about two texels per pixel at 300 mm
-    width, height = size
-    uu, vv = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    xn, yn = (uu - width / 2) / f_px, (vv - height / 2) / f_px
-    depth = np.full((height, width), np.inf)
-    tex_x = np.zeros_like(depth)
-    tex_y = np.zeros_like(depth)
-    for index, (z, bounds) in enumerate(planes):
-        x = xn * z + shift_mm
-        y = yn * z
-        hit = z < depth
-        if bounds is not None:
-            x0, y0, x1, y1 = bounds
-            hit &= (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
-        depth[hit] = z
-        tex_x[hit] = (x[hit] * texels_per_mm + 700.0 + 97.0 * index) % texture.shape[1]
-        tex_y[hit] = (y[hit] * texels_per_mm + 700.0 + 53.0 * index) % texture.shape[0]
-    image = cv2.remap(texture, tex_x.astype(np.float32), tex_y.astype(np.float32), cv2.INTER_CUBIC)
-    return image, depth.astype(np.float32)
-
-
-@pytest.fixture(scope="module")
-def scene():
-    rng = np.random.default_rng(7)
-    texture = cv2.GaussianBlur(rng.random((1400, 1400)).astype(np.float32), (0, 0), 2.5)
-    texture = (texture - texture.min()) / (texture.max() - texture.min())
-    planes = [(300.0, None), (240.0, (-4.5, -3.0, 3.5, 3.5))]
-    left, depth = render_view(planes, texture, shift_mm=0.0)
-    right, _ = render_view(planes, texture, shift_mm=B_MM)
-    to12 = lambda img: np.round(img * 3000 + 400).astype(np.uint16)  # noqa: E731
-    return to12(left), to12(right), depth
-
-
-def calibration(*, gap: int = 40) -> Calibration:
-    """Two identical pinhole views side by side in one raw frame, baseline B along x."""
-    K = [[F_PX, 0.0, WIDTH / 2], [0.0, F_PX, HEIGHT / 2], [0.0, 0.0, 1.0]]
-    view = lambda x: {"roi": [x, 10, WIDTH, HEIGHT], "K": K, "dist": [0, 0, 0, 0, 0]}  # noqa: E731
-    return Calibration.from_dict(
-        {
-            "format": "ocfn-calibration/1",
-            "raw_size": [2 * WIDTH + gap + 20, HEIGHT + 20],
-            "pixel_pitch_mm": 0.0024,
-            "left": view(10),
-            "right": view(10 + WIDTH + gap),
-            "R": np.eye(3).tolist(),
-            "T": [-B_MM, 0.0, 0.0],
-            "metadata": {"depth_range_mm": [200.0, 400.0]},
-        }
-    )
-
-
-def raw_frame(left, right, cal):
-    width, height = cal.raw_size
-    frame = np.zeros((height, width), dtype=left.dtype)
-    for view, image in ((cal.left, left), (cal.right, right)):
-        x, y, w, h = view.roi
-        frame[y : y + h, x : x + w] = image
-    return frame
-
+from tests.helpers.onnx_models import mean_model
+from tests.helpers.stereo_scene import (
+    B_MM,
+    F_PX,
+    HEIGHT,
+    WIDTH,
+    blurred_texture,
+    calibration,
+    raw_frame,
+    render_view,
+)
 
 FAST = PipelineOptions(refine=False)
-
-
-def _mean_model(path):
-    """A small ONNX model with Depth Anything's signature: depth = channel mean of image."""
-    x = helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, "H", "W"])
-    y = helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, "H", "W"])
-    axes = helper.make_tensor("axes", TensorProto.INT64, [1], [1])
-    node = helper.make_node("ReduceMean", ["image", "axes"], ["depth"], keepdims=0)
-    graph = helper.make_graph([node], "mean", [x], [y], initializer=[axes])
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 8
-    onnx.save(model, path)
-    return path
 
 
 def _interior_error(result, truth):
@@ -169,7 +95,7 @@ def test_no_stereo_matches_is_a_clear_error_or_a_stereo_free_result(tmp_path):
     flat = np.full((HEIGHT, WIDTH), 1000, dtype=np.uint16)
     with pytest.raises(NoStereoMatchesError, match="no valid disparity.*needs stereo"):
         run_pipeline_rectified(flat, flat, calibration(), FAST)
-    model = _mean_model(tmp_path / "mean.onnx")
+    model = mean_model(tmp_path / "mean.onnx")
     result = run_pipeline_rectified(
         flat, flat, calibration(), PipelineOptions(mono=f"onnx:{model}", refine=False)
     )
@@ -248,8 +174,7 @@ def test_plain_surface_gives_no_gross_stereo_mismatches():
     # is sensor noise, independent in the two views: SGBM still reports disparities on the
     # sheet; the refinement's rejection and the match verification must drop the wrong ones
     rng = np.random.default_rng(11)
-    texture = cv2.GaussianBlur(rng.random((1400, 1400)).astype(np.float32), (0, 0), 2.5)
-    texture = (texture - texture.min()) / (texture.max() - texture.min())
+    texture = blurred_texture(rng)  # the same generator then gives the sensor noise
     planes = [(300.0, None), (240.0, (-5.0, -3.5, 4.0, 3.5))]
     left, truth = render_view(planes, texture, shift_mm=0.0)
     right, _ = render_view(planes, texture, shift_mm=B_MM)

@@ -6,12 +6,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from test_pipeline import calibration, scene  # noqa: F401  (tests/ocfn is on sys.path)
 
 from ocfn.fusion import fuse
 from ocfn.pipeline import PipelineOptions, run_pipeline_rectified
 from ocfn.stereo import DisparityRange
 from ocfn.trust import MIN_SUPPORT_FRACTION, assess, edge_fraction, fit_quality
+from tests.helpers.stereo_scene import calibration
 
 FAST = PipelineOptions(refine=False)
 
@@ -20,7 +20,7 @@ def _no_range():
     return replace(calibration(), metadata={})
 
 
-def test_a_scene_with_texture_everywhere_is_metric(scene):  # noqa: F811
+def test_a_scene_with_texture_everywhere_is_metric(scene):
     left, right, _ = scene
     result = run_pipeline_rectified(left, right, _no_range(), FAST)
     assert result.depth_is_metric, result.warnings
@@ -31,7 +31,7 @@ def test_a_scene_with_texture_everywhere_is_metric(scene):  # noqa: F811
     assert summary["fit"]["r2"] == result.fit["r2"] and summary["warnings"] == []
 
 
-def test_thin_support_is_not_metric(scene):  # noqa: F811
+def test_thin_support_is_not_metric(scene):
     left, right, _ = scene
     # texture only in a 12x12 px patch (0.5 % of the view); the rest is a plain grey wall
     thin_l = np.full_like(left, 1500)
@@ -46,7 +46,7 @@ def test_thin_support_is_not_metric(scene):  # noqa: F811
     assert result.summary()["depth_is_metric"] is False
 
 
-def test_a_scene_beyond_the_search_is_not_metric(scene):  # noqa: F811
+def test_a_scene_beyond_the_search_is_not_metric(scene):
     left, right, _ = scene
     # the scene lies at 240-300 mm (32-40 px); search 600-1000 mm (9.6-16 px) instead
     result = run_pipeline_rectified(left, right, calibration(),
@@ -61,7 +61,7 @@ def test_a_scene_beyond_the_search_is_not_metric(scene):  # noqa: F811
     assert low <= 32.0 and high >= 40.0
 
 
-def test_wrong_sign_and_poor_fits_are_not_metric(scene):  # noqa: F811
+def test_wrong_sign_and_poor_fits_are_not_metric(scene):
     left, right, truth = scene
     stereo = truth.copy()
     stereo[::3] = np.nan

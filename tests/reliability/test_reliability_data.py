@@ -4,27 +4,22 @@ from __future__ import annotations
 
 import os
 import stat
-import sys
 from pathlib import Path
 
 import cv2
 import pytest
-from reliability_helpers import ROOT, hashes, no_traceback
+from reliability_helpers import hashes, no_traceback
 
 from inspection.cli import main
-
-sys.path.insert(0, str(ROOT / "tests" / "ocfn"))
+from tests.helpers.stereo_scene import calibration, make_scene, raw_frame
 
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory) -> Path:
     """A user's folder: a raw frame, its calibration and a notes file."""
-    from test_pipeline import calibration, raw_frame
-    from test_pipeline import scene as make_scene
-
     from ocfn.calibration import save_calibration
 
-    left, right, _ = make_scene.__wrapped__()
+    left, right, _ = make_scene()
     folder = tmp_path_factory.mktemp("user")
     cal = calibration()
     save_calibration(cal, folder / "calibration.json")

@@ -13,6 +13,7 @@ from reliability_helpers import MINI, ROOT, hashes, no_traceback
 
 from inspection.cli import main
 from tests.helpers.recipes import mini_sweep
+from tests.helpers.stereo_scene import calibration, make_scene, raw_frame
 
 
 def test_item12_a_recipe_that_is_not_utf8(tmp_path, capsys):
@@ -27,14 +28,11 @@ def test_item12_a_recipe_that_is_not_utf8(tmp_path, capsys):
 
 
 def test_item12_a_read_only_output_for_ocfn_depth(tmp_path, capsys, monkeypatch):
-    sys.path.insert(0, str(ROOT / "tests" / "ocfn"))
     import cv2
-    from test_pipeline import calibration, raw_frame
-    from test_pipeline import scene as make_scene
 
     from ocfn.calibration import save_calibration
 
-    left, right, _ = make_scene.__wrapped__()
+    left, right, _ = make_scene()
     cal = calibration()
     save_calibration(cal, tmp_path / "calibration.json")
     cv2.imwrite(str(tmp_path / "frame.png"), raw_frame(left, right, cal))
@@ -90,9 +88,6 @@ def test_item13_calibration_T_as_a_string(tmp_path, capsys):
     from ocfn.calibration import load_calibration
 
     path = tmp_path / "c.json"
-    sys.path.insert(0, str(ROOT / "tests" / "ocfn"))
-    from test_pipeline import calibration
-
     data = calibration().to_dict()
     data["T"] = "-4"
     path.write_text(json.dumps(data))
