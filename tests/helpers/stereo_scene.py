@@ -11,15 +11,10 @@ import cv2
 import numpy as np
 
 from ocfn.calibration import Calibration
+from tests.helpers.textures import blurred_texture
 
 F_PX, B_MM = 2400.0, 4.0
 WIDTH, HEIGHT = 192, 144
-
-
-def blurred_texture(rng: np.random.Generator, sigma_px: float = 2.5) -> np.ndarray:
-    """A 1400 x 1400 float32 texture: uniform noise blurred by ``sigma_px``, scaled to 0..1."""
-    texture = cv2.GaussianBlur(rng.random((1400, 1400)).astype(np.float32), (0, 0), sigma_px)
-    return (texture - texture.min()) / (texture.max() - texture.min())
 
 
 def render_view(planes, texture, *, shift_mm: float, size=(WIDTH, HEIGHT), f_px=F_PX):

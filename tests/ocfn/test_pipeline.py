@@ -15,11 +15,11 @@ from tests.helpers.stereo_scene import (
     F_PX,
     HEIGHT,
     WIDTH,
-    blurred_texture,
     calibration,
     raw_frame,
     render_view,
 )
+from tests.helpers.textures import blurred_texture
 
 FAST = PipelineOptions(refine=False)
 

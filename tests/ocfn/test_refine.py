@@ -8,7 +8,7 @@ import pytest
 from ocfn.errors import FrameError
 from ocfn.refine import RefineParams, bspline_coefficients, refine_disparity
 from ocfn.stereo import DisparityRange, compute_disparity
-from tests.ocfn.synthetic import band_limited_texture
+from tests.helpers.textures import band_limited_texture
 
 
 def render(h, w, right_disparity, rng, *, noise=0.0, gain=1.0, offset=0.0):

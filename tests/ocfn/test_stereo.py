@@ -18,7 +18,7 @@ from ocfn.stereo import (
     valid_fraction,
     within_working_range,
 )
-from tests.ocfn.synthetic import band_limited_texture
+from tests.helpers.textures import band_limited_texture
 
 
 def render(h, w, disparity, rng, *, right_disparity=None):

@@ -1,9 +1,10 @@
-"""Synthetic inputs shared by the stereo tests: textures exact at any sub-pixel position."""
+"""Synthetic textures for the stereo tests: blurred noise, and cosines exact at any position."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
+import cv2
 import numpy as np
 
 
@@ -26,3 +27,9 @@ def band_limited_texture(
         return out
 
     return at
+
+
+def blurred_texture(rng: np.random.Generator, sigma_px: float = 2.5) -> np.ndarray:
+    """A 1400 x 1400 float32 texture: uniform noise blurred by ``sigma_px``, scaled to 0..1."""
+    texture = cv2.GaussianBlur(rng.random((1400, 1400)).astype(np.float32), (0, 0), sigma_px)
+    return (texture - texture.min()) / (texture.max() - texture.min())
