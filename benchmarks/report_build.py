@@ -22,14 +22,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "reports"))
-
-import runfolder  # noqa: E402
+sys.path.insert(0, str(ROOT))  # run as a script: the packages and the tests' helpers
 
 from reports import build_report, load_run  # noqa: E402
 from reports.assets import build_assets  # noqa: E402
 from reports.render3d import render_meshes  # noqa: E402
+from tests.helpers import runfolder  # noqa: E402
 
 
 def _fresh_copy(run: Path, scratch: Path) -> Path:

@@ -8,13 +8,11 @@ after).
 from __future__ import annotations
 
 import hashlib
-import sys
 from pathlib import Path
 
 from tests.helpers.recipes import mini_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "reports"))  # runfolder: synthetic run folders
 
 MINI = mini_sweep()
 

@@ -81,7 +81,7 @@ def test_item13_depth_output_folder_has_ordinary_permissions(inputs, tmp_path):
 
 
 def test_item02_report_out_never_overwrites_the_run_folders_files(tmp_path, capsys):
-    import runfolder
+    from tests.helpers import runfolder
 
     run = runfolder.make_sweep_run(tmp_path, n_steps=3)
     before = hashes(run)

@@ -134,10 +134,10 @@ def test_item13_exit_codes_are_one_table_used_everywhere():
 
 
 def test_item13_cjk_and_emoji_run_names_are_drawn_by_embedded_fonts(tmp_path, monkeypatch):
-    import runfolder
     from pypdf import PdfReader
 
     from reports.fonts import FALLBACKS, _find
+    from tests.helpers import runfolder
 
     for name, files in FALLBACKS[1:]:  # scripts/setup installs them
         if _find(files) is None:

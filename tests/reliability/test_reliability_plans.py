@@ -85,8 +85,9 @@ def test_item10_a_full_disk_is_an_io_error_with_its_own_exit_code(tmp_path, caps
 
 def test_item11_an_interrupted_run_gets_a_report_marked_incomplete(tmp_path, capsys,
                                                                    monkeypatch):
-    import runfolder
     from pypdf import PdfReader
+
+    from tests.helpers import runfolder
 
     monkeypatch.setenv("OCFN_REPORT_3D", "0")
     run = runfolder.make_sweep_run(tmp_path, n_steps=4)

@@ -125,7 +125,7 @@ def test_item06_serve_sim_refuses_a_live_link(sim_server):
 
 
 def test_item07_a_failed_report_leaves_the_run_folder_as_it_was(tmp_path, capsys, monkeypatch):
-    import runfolder
+    from tests.helpers import runfolder
 
     monkeypatch.setenv("OCFN_REPORT_3D", "0")
     run = runfolder.make_sweep_run(tmp_path, n_steps=4)

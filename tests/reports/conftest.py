@@ -1,4 +1,4 @@
-"""Fixtures for the report tests: synthetic run folders (see ``runfolder.py``) and their PDFs.
+"""Fixtures for the report tests: synthetic run folders (``tests.helpers.runfolder``), PDFs.
 
 Building a report costs a few seconds (its 3D views are ray cast on the CPU, well under a second
 each), so each run folder is built once per session; tests that change a folder work on a copy.
@@ -6,14 +6,11 @@ each), so each run folder is built once per session; tests that change a folder 
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import runfolder  # noqa: E402
+from tests.helpers import runfolder
 
 
 @pytest.fixture(scope="session")

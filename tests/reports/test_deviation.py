@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import open3d as o3d
 import pytest
-import runfolder
 
 from reports.colors import deviation_rgb, deviation_scale_um, nice_ceiling
 from reports.deviation import back_project, grid_mesh, plane_deviation, region_mask, write_ply
+from tests.helpers import runfolder
 
 GEOMETRY = runfolder.Geometry(120, 90)
 

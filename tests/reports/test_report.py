@@ -11,11 +11,11 @@ import open3d as o3d
 import pypdf
 import pypdfium2
 import pytest
-from runfolder import copy_run
 
 from inspection.cli import main as ocfn_main
 from reports import ReportError, build_report
 from reports.pdf import fmt
+from tests.helpers.runfolder import copy_run
 
 
 def _pages_text(pdf: Path) -> list[str]:
@@ -163,7 +163,7 @@ def test_out_may_not_be_a_folder(fresh_sweep, tmp_path):
 
 
 def test_cards_the_analysis_did_not_find(tmp_path, no_3d):
-    import runfolder
+    from tests.helpers import runfolder
 
     run = runfolder.make_card_run(tmp_path, size=(96, 64))
     analysis = json.loads((run / "analysis.json").read_text())
@@ -193,7 +193,7 @@ def test_an_interrupted_run_is_reported_as_incomplete(fresh_sweep, no_3d):
 
 
 def test_each_map_gets_its_band_when_tolerances_differ(tmp_path, no_3d):
-    import runfolder
+    from tests.helpers import runfolder
 
     run = runfolder.make_sweep_run(tmp_path, n_steps=2, size=(96, 72))
     analysis = json.loads((run / "analysis.json").read_text())

@@ -266,13 +266,11 @@ def make_sweep_run(root: Path, *, n_steps: int = 6, step_um: float = 30.0, size=
                            "mask": None, "depth_mm": center, "rms_um": rms_p, "ptv_um": ptv,
                            "tolerance_um": 25.0})
     verdict = "PASS" if all(c["status"] == "PASS" for c in criteria) else "FAIL"
-    analysis = {
-        "format": "ocfn-analysis/1", "run_id": run_id, "kind": "stage_sweep", "verdict": verdict,
-        "criteria": criteria,
-        "uncertainty_statement": (
-            "Expanded uncertainties (k = 2) combine the spread of the region depths, the stage's "
-            "0.2 um minimum increment and the repeatability of the first step."),
-        "step_response": {
+    analysis = _analysis(
+        run_id, "stage_sweep", verdict, criteria,
+        "Expanded uncertainties (k = 2) combine the spread of the region depths, the stage's "
+        "0.2 um minimum increment and the repeatability of the first step.",
+        step_response={
             "steps": response_steps,
             "fit": {"slope": float(slope), "slope_u": slope_u, "offset_um": float(offset),
                     "r2": 1.0 - float(np.sum(residual**2)) / ss_tot, "residual_rms_um": rms,
@@ -281,14 +279,25 @@ def make_sweep_run(root: Path, *, n_steps: int = 6, step_um: float = 30.0, size=
             "all_resolved": True, "smallest_resolved_step_um": step_um,
             "repeatability_um": 0.8,
         },
-        "planes": planes,
-    }
+        planes=planes,
+    )
+    _finish(run, analysis, rows, _manifest(run_id, name, "stage_sweep", run, manifest_steps,
+                                           "resolution-target"))
+    return run
+
+
+def _analysis(run_id: str, kind: str, verdict: str, criteria: list[dict], statement: str,
+              **rest) -> dict:
+    """``analysis.json``: its common head, then the kind's own sections (``rest``)."""
+    return {"format": "ocfn-analysis/1", "run_id": run_id, "kind": kind, "verdict": verdict,
+            "criteria": criteria, "uncertainty_statement": statement, **rest}
+
+
+def _finish(run: Path, analysis: dict, rows: list[list], manifest: dict) -> None:
+    """Write ``analysis.json``, ``results.csv`` and, last as the runner does, the manifest."""
     _write_json(run / "analysis.json", analysis)
     _write_results(run, rows)
-    scene = "resolution-target"
-    _write_json(run / "manifest.json", _manifest(run_id, name, "stage_sweep", run,
-                                                 manifest_steps, scene))
-    return run
+    _write_json(run / "manifest.json", manifest)
 
 
 def _write_results(run: Path, rows: list[list]) -> None:
@@ -357,21 +366,15 @@ def make_card_run(root: Path, *, size=(192, 128), seed: int = 2, noise_um: float
         for c in card_rows
     ]
     verdict = "PASS" if all(c["status"] == "PASS" for c in card_rows) else "FAIL"
-    analysis = {
-        "format": "ocfn-analysis/1", "run_id": run_id, "kind": "card_depth", "verdict": verdict,
-        "criteria": criteria,
-        "uncertainty_statement": (
-            "Expanded uncertainties (k = 2) of the card depths; "
-            f"the worst error is {worst:.3f} %."),
-        "cards": card_rows,
-        "planes": planes,
-    }
-    _write_json(run / "analysis.json", analysis)
-    _write_results(run, rows)
+    analysis = _analysis(
+        run_id, "card_depth", verdict, criteria,
+        f"Expanded uncertainties (k = 2) of the card depths; the worst error is {worst:.3f} %.",
+        cards=card_rows, planes=planes,
+    )
     manifest_steps = [{"index": 0, "commanded_mm": 5.0, "measured_mm": 5.0, **entry,
                        "completed_utc": "2026-12-12T14:00:05Z"}]
-    _write_json(run / "manifest.json", _manifest(run_id, name, "card_depth", run, manifest_steps,
-                                                 "cards"))
+    _finish(run, analysis, rows, _manifest(run_id, name, "card_depth", run, manifest_steps,
+                                           "cards"))
     return run
 
 
