@@ -1,22 +1,23 @@
-"""Fixtures of the reliability tests: a small sweep recipe, a finished and an interrupted run."""
+"""Fixtures of the reliability tests: a small sweep recipe, a finished and an interrupted run.
+
+Every test here asserts the message the user sees and that no file was lost or half-written
+(``tests.helpers.files``: ``no_traceback``, ``hashes``).
+"""
 
 from __future__ import annotations
 
 import shutil
-import sys
 from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-from reliability_helpers import MINI  # noqa: E402
+from tests.helpers.recipes import mini_sweep
 
 
 @pytest.fixture(scope="session")
 def mini_recipe(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("recipe") / "mini.toml"
-    path.write_text(MINI, encoding="utf-8")
+    path.write_text(mini_sweep(), encoding="utf-8")
     return path
 
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import cv2
 import pytest
-from reliability_helpers import hashes, no_traceback
 
 from inspection.cli import main
+from tests.helpers.files import hashes, no_traceback
 from tests.helpers.stereo_scene import calibration, make_scene, raw_frame
 
 

@@ -9,11 +9,13 @@ import sys
 import tempfile
 
 import pytest
-from reliability_helpers import MINI, ROOT, hashes, no_traceback
 
 from inspection.cli import main
+from tests.helpers.files import ROOT, hashes, no_traceback
 from tests.helpers.recipes import mini_sweep
 from tests.helpers.stereo_scene import calibration, make_scene, raw_frame
+
+MINI = mini_sweep()
 
 
 def test_item12_a_recipe_that_is_not_utf8(tmp_path, capsys):

@@ -9,9 +9,12 @@ import shutil
 from pathlib import Path
 
 import pytest
-from reliability_helpers import MINI, hashes, no_traceback
 
 from inspection.cli import main
+from tests.helpers.files import hashes, no_traceback
+from tests.helpers.recipes import mini_sweep
+
+MINI = mini_sweep()
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf"])

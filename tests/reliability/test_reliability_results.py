@@ -12,9 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
-from reliability_helpers import ROOT, hashes, no_traceback
 
 from inspection.cli import main
+from tests.helpers.files import ROOT, hashes, no_traceback
 
 
 def _resume(run_dir: Path, *extra) -> int:

@@ -1,8 +1,8 @@
-"""Helpers of the reliability tests: file hashes, a small sweep recipe, a finished run.
+"""The repository root, file hashes and the check that a CLI message has no traceback.
 
-Every test here asserts two things: the message the user sees (one line, no traceback, the
-right exit status) and that nothing was lost or half-written (the files' sha256 before and
-after).
+The reliability tests assert two things each: the message the user sees (one line, no
+traceback, the right exit status) and that nothing was lost or half-written (the files' sha256
+before and after).
 """
 
 from __future__ import annotations
@@ -10,11 +10,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from tests.helpers.recipes import mini_sweep
-
 ROOT = Path(__file__).resolve().parents[2]
-
-MINI = mini_sweep()
 
 
 def hashes(folder: Path) -> dict[str, str]:
