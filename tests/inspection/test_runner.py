@@ -3,115 +3,20 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
-from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
 
 from inspection.errors import CameraError, RunError
 from inspection.plans import Message, plan_for
-from inspection.recipe import parse_recipe
-from inspection.runner import RunContext, Runner, execute
+from inspection.runner import Runner, execute
 from inspection.store import RunStore
-from tests.helpers.recipes import make_recipe
-
-H, W, F = 48, 64, 60.0
-P1 = np.array([[F, 0, W / 2, 0], [0, F, H / 2, 0], [0, 0, 1, 0]], dtype=np.float64)
-
-RECIPE = make_recipe(name="fake-sweep", rig={"camera": {"seed": 5}},
-                     sweep={"count": 5, "settle_s": 0.0, "frames_per_step": 2,
-                            "regions": {"box_px": [8, 8, 48, 32], "rows": 2, "cols": 3}},
-                     acceptance={"slope": {"within": [0.9, 1.1]}})
-
-
-class FakeStage:
-    """Moves instantly; can fail on a chosen move."""
-
-    def __init__(self, fail_at_mm: float | None = None) -> None:
-        self.pos, self.fail_at_mm, self.stopped = 0.0, fail_at_mm, 0
-
-    def home(self) -> None:
-        self.pos = 0.0
-
-    def move_absolute(self, position_mm: float) -> float:
-        from stage.errors import StageError
-
-        if self.fail_at_mm is not None and abs(position_mm - self.fail_at_mm) < 1e-9:
-            raise StageError("simulated servo fault")
-        self.pos = position_mm
-        return position_mm
-
-    def position(self) -> float:
-        return self.pos
-
-    def stop(self, immediate: bool = True) -> None:
-        self.stopped += 1
-
-
-@dataclass
-class FakeCapture:
-    frame: np.ndarray
-    metadata: dict = field(default_factory=dict)
-    truth: object = None
-
-
-class FakeCamera:
-    """Encodes depth (µm above 200 mm) in a uint16 frame, with seeded noise."""
-
-    def __init__(self, stage, interrupt_on: int | None = None) -> None:
-        self.stage, self.count, self.interrupt_on = stage, 0, interrupt_on
-
-    def capture(self, seed: int = 0) -> FakeCapture:
-        self.count += 1
-        if self.interrupt_on is not None and self.count == self.interrupt_on:
-            raise KeyboardInterrupt
-        depth = 212.5 + (self.stage.position() - 5.0)
-        rng = np.random.default_rng(seed)
-        um = (depth - 200.0) * 1000.0 + rng.normal(0.0, 3.0, size=(H, W))
-        truth = FakeTruth(np.full((H, W), depth, np.float32), np.ones((H, W), np.int16))
-        return FakeCapture(np.round(um).astype(np.uint16), {"frame_count": self.count}, truth)
-
-
-@dataclass
-class FakeTruth:
-    depth_mm: np.ndarray
-    labels: np.ndarray
-
-
-@dataclass
-class FakeResult:
-    depth: np.ndarray
-    stereo_depth: np.ndarray
-    P1: np.ndarray = field(default_factory=lambda: P1)
-    valid_fraction: float = 1.0
-    timings_s: dict = field(default_factory=lambda: {"total": 0.0})
-    warnings: list = field(default_factory=list)
-
-    def summary(self) -> dict:
-        return {"P1": self.P1.tolist(), "timings_s": self.timings_s}
-
-
-def fake_pipeline(frame, calibration, options) -> FakeResult:
-    depth = (200.0 + frame.astype(np.float32) / 1000.0).astype(np.float32)
-    return FakeResult(depth=depth, stereo_depth=depth.copy())
-
-
-def _context(tmp_path: Path, stage, camera, store=None):
-    recipe = parse_recipe(RECIPE, source=tmp_path / "fake.toml")
-    if store is None:
-        store = RunStore.create(tmp_path / "runs", name=recipe.name, kind=recipe.kind,
-                                recipe_text=recipe.text, calibration={}, stage={},
-                                camera={"type": "fake"})
-        store.manifest["planned_steps"] = recipe.protocol.count
-    return RunContext(recipe=recipe, store=store, camera=camera, calibration=None,
-                      options=None, stage=stage, pipeline=fake_pipeline, log=lambda s: None)
+from tests.helpers.fake_rig import FakeCamera, FakeStage, fake_context
 
 
 def _run(tmp_path, **kw):
     stage = FakeStage()
-    ctx = _context(tmp_path, stage, FakeCamera(stage, **kw))
+    ctx = fake_context(tmp_path, stage, FakeCamera(stage, **kw))
     return ctx, execute(ctx, plan_for(ctx.recipe))
 
 
@@ -150,7 +55,7 @@ def test_a_sweep_fills_the_run_folder(tmp_path):
 def test_interrupt_then_resume_gives_the_same_results(tmp_path):
     reference, _ = _run(tmp_path / "a")
     stage = FakeStage()
-    ctx = _context(tmp_path / "b", stage, FakeCamera(stage, interrupt_on=6))  # step 2, frame 1
+    ctx = fake_context(tmp_path / "b", stage, FakeCamera(stage, interrupt_on=6))  # step 2, frame 1
     with pytest.raises(KeyboardInterrupt):
         execute(ctx, plan_for(ctx.recipe))
     store = RunStore.open(ctx.store.root)
@@ -161,7 +66,7 @@ def test_interrupt_then_resume_gives_the_same_results(tmp_path):
     store.mark_resumed()
     stage2 = FakeStage()
     camera2 = FakeCamera(stage2)
-    resumed = _context(tmp_path / "b", stage2, camera2, store=store)
+    resumed = fake_context(tmp_path / "b", stage2, camera2, store=store)
     assert execute(resumed, plan_for(resumed.recipe)) == "completed"
     assert camera2.count == 3 * 2  # only steps 2..4 captured again
     a = pd.read_csv(reference.store.root / "results.csv")
@@ -174,7 +79,7 @@ def test_interrupt_then_resume_gives_the_same_results(tmp_path):
 
 def test_hardware_error_marks_the_run_interrupted(tmp_path):
     stage = FakeStage(fail_at_mm=5.06)
-    ctx = _context(tmp_path, stage, FakeCamera(stage))
+    ctx = fake_context(tmp_path, stage, FakeCamera(stage))
     with pytest.raises(RunError, match="hardware error after 2 completed step"):
         execute(ctx, plan_for(ctx.recipe))
     store = RunStore.open(ctx.store.root)
@@ -188,7 +93,7 @@ def test_camera_error_is_a_hardware_error(tmp_path):
             raise CameraError("no frame from the sensor")
 
     stage = FakeStage()
-    ctx = _context(tmp_path, stage, Broken(stage))
+    ctx = fake_context(tmp_path, stage, Broken(stage))
     with pytest.raises(RunError, match="no frame from the sensor"):
         execute(ctx, plan_for(ctx.recipe))
     assert RunStore.open(ctx.store.root).status == "interrupted"
@@ -199,14 +104,14 @@ def test_unknown_message_is_a_named_error(tmp_path):
         pass
 
     stage = FakeStage()
-    ctx = _context(tmp_path, stage, FakeCamera(stage))
+    ctx = fake_context(tmp_path, stage, FakeCamera(stage))
     with pytest.raises(RunError, match="no handler for plan message Dance"):
         Runner(ctx).run(iter([Dance()]))
 
 
 def test_any_other_error_marks_the_run_failed(tmp_path):
     stage = FakeStage()
-    ctx = _context(tmp_path, stage, FakeCamera(stage))
+    ctx = fake_context(tmp_path, stage, FakeCamera(stage))
     ctx.pipeline = lambda *a: (_ for _ in ()).throw(ZeroDivisionError("bug"))
     with pytest.raises(ZeroDivisionError):
         execute(ctx, plan_for(ctx.recipe))

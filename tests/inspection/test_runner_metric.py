@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from test_runner import FakeCamera, FakeResult, FakeStage, _context  # tests/inspection on path
 
 from inspection.analysis.run import metric_depth_criterion
 from inspection.plans import plan_for
 from inspection.runner import execute
+from tests.helpers.fake_rig import FakeCamera, FakeResult, FakeStage, fake_context
 
 
 def _not_metric_on_step_3(frame, calibration, options):
@@ -25,7 +25,7 @@ def _not_metric_on_step_3(frame, calibration, options):
 
 def test_a_step_that_is_not_metric_fails_the_verdict(tmp_path):
     stage = FakeStage()
-    ctx = _context(tmp_path, stage, FakeCamera(stage))
+    ctx = fake_context(tmp_path, stage, FakeCamera(stage))
     ctx.pipeline = _not_metric_on_step_3
     assert execute(ctx, plan_for(ctx.recipe)) == "completed"
     root = ctx.store.root
