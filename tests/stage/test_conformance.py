@@ -33,7 +33,8 @@ def check_stage(stage: Stage) -> None:
         stage.move_absolute(hi + 0.1)
     with pytest.raises(LimitError):
         stage.move_relative(-(hi - lo) - 1.0)
-    assert issubclass(LimitError, StageError)
+    # refused before anything is sent: the stage stays where it was
+    assert stage.position() == pytest.approx(lo + 1.0, abs=1e-3) and not stage.status().moving
 
 
 @pytest.mark.parametrize("url", ["sim://?time_scale=50", "spy://sim://?time_scale=50&seed=3",
