@@ -5,7 +5,6 @@ from __future__ import annotations
 import fcntl
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ import pytest
 
 from inspection.cli import main
 from tests.helpers.files import ROOT, hashes, no_traceback
+from tests.helpers.stage import serve_sim
 
 
 def _resume(run_dir: Path, *extra) -> int:
@@ -87,15 +87,8 @@ def _ocfn(*args, timeout=60):
 @pytest.fixture
 def sim_server(tmp_path):
     link = tmp_path / "stage"
-    proc = subprocess.Popen([sys.executable, "-m", "inspection", "stage", "serve-sim",
-                             "--link", str(link), "--time-scale", "20"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()
-    assert line.startswith(str(link)), proc.stderr.read() if proc.poll() else line
-    yield link, proc
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=10)
+    with serve_sim(link, "--time-scale", "20") as proc:
+        yield link, proc
 
 
 def test_item06_the_stage_port_is_exclusive(sim_server):

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
-from stage_helpers import make_sim
 
 from stage.kdc101 import KDC101
+from tests.helpers.stage import make_sim
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ import threading
 import time
 
 import pytest
-from stage_helpers import ScriptedTransport, make_sim
 
 from stage import messages as m
 from stage.errors import DeviceError, MotionError, StageError
@@ -14,6 +13,7 @@ from stage.kdc101 import KDC101, open_stage
 from stage.messages import MsgId
 from stage.sim import UNACKED_LIMIT
 from stage.units import status_velocity_to_mm_s
+from tests.helpers.stage import ScriptedTransport, make_sim
 
 
 def test_keepalive_keeps_periodic_updates_coming():

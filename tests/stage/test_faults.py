@@ -7,7 +7,6 @@ import threading
 import time
 
 import pytest
-from stage_helpers import ScriptedTransport, make_sim
 
 from stage import messages as m
 from stage.errors import (
@@ -18,6 +17,7 @@ from stage.errors import (
 )
 from stage.kdc101 import KDC101
 from stage.messages import MsgId
+from tests.helpers.stage import ScriptedTransport, make_sim
 
 
 def _open(transport, **kw) -> KDC101:

@@ -17,6 +17,7 @@ from stage import messages as m
 from stage.errors import ConnectionLostError
 from stage.kdc101 import open_stage
 from stage.messages import MsgId
+from tests.helpers.stage import serve_sim
 
 TIME_SCALE = 20.0
 
@@ -29,16 +30,8 @@ def _ocfn(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     link = tmp_path_factory.mktemp("pty") / "stage"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "inspection.cli", "stage", "serve-sim", "--link", str(link),
-         "--time-scale", str(TIME_SCALE), "--seed", "5"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    line = proc.stdout.readline()  # "LINK -> /dev/pts/N", printed once the link exists
-    assert line.startswith(str(link)), (line, proc.stderr.read() if proc.poll() else "")
-    yield link, proc
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=5)
+    with serve_sim(link, "--time-scale", str(TIME_SCALE), "--seed", "5", timeout_s=5) as proc:
+        yield link, proc
 
 
 def test_server_prints_the_link_and_it_is_a_pty(server):

@@ -10,9 +10,8 @@ from __future__ import annotations
 import random
 import time
 
-from stage_helpers import make_sim
-
 from stage.kdc101 import KDC101
+from tests.helpers.stage import make_sim
 
 N_MOVES = 1000
 TOL_MM = 0.5e-3

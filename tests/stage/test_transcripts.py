@@ -11,12 +11,12 @@ import time
 
 import pytest
 import thorlabs_apt_protocol as apt
-from stage_helpers import ScriptedTransport
 
 from stage import messages as m
 from stage.errors import LimitError
 from stage.kdc101 import KDC101
 from stage.messages import MsgId
+from tests.helpers.stage import ScriptedTransport
 
 D, H = 0x50, 0x01  # device and host addresses
 VEL = m.VelParams(0, 396, 1777857)  # 1.5 mm/s², 2.3 mm/s

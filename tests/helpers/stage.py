@@ -1,12 +1,19 @@
-"""Helpers for the stage tests: a scripted transport (byte transcripts) and simulator factories."""
+"""Stage test helpers: a scripted transport (byte transcripts), simulators, ``serve-sim``."""
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 from stage.sim import SimKDC101, SimOptions
 from stage.simlink import FaultConfig, SimLink, SimTransport
+from tests.helpers.files import ROOT
 
 
 class ScriptedTransport:
@@ -59,3 +66,22 @@ def make_sim(*, time_scale: float = 50.0, fault_rate: float = 0.0, seed: int = 0
     """An in-process simulator transport (fast clock by default)."""
     device = SimKDC101(SimOptions(seed=seed, time_scale=time_scale, **options))
     return SimTransport(SimLink(device, FaultConfig(rate=fault_rate, seed=seed, kinds=kinds)))
+
+
+@contextmanager
+def serve_sim(link: Path, *args: str, timeout_s: float = 10.0) -> Iterator[subprocess.Popen]:
+    """``ocfn stage serve-sim --link LINK ARGS`` in a subprocess, SIGTERM-ed at the end.
+
+    Yields once the server has printed its link (``LINK -> /dev/pts/N``), so the link exists.
+    """
+    proc = subprocess.Popen([sys.executable, "-m", "inspection", "stage", "serve-sim",
+                             "--link", str(link), *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = proc.stdout.readline()
+    assert line.startswith(str(link)), (line, proc.stderr.read() if proc.poll() else "")
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=timeout_s)
