@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import errno
 import json
-import subprocess
-import sys
 import tempfile
 
 import pytest
 
 from inspection.cli import main
-from tests.helpers.files import ROOT, hashes, no_traceback
+from tests.helpers.files import ROOT, hashes, no_traceback, run_ocfn
 from tests.helpers.recipes import mini_sweep
 from tests.helpers.stereo_scene import calibration, make_scene, raw_frame
 
@@ -99,17 +97,12 @@ def test_item13_calibration_T_as_a_string(tmp_path, capsys):
         in str(info.value)
 
 
-def _ocfn(*args):
-    return subprocess.run([sys.executable, "-m", "inspection", *map(str, args)],
-                          capture_output=True, text=True, timeout=60, cwd=ROOT)
-
-
 def test_item13_stage_targets_nan_and_just_outside(tmp_path):
-    far = _ocfn("stage", "move", "--port", "sim://?time_scale=50", "25.0000001")
+    far = run_ocfn("stage", "move", "--port", "sim://?time_scale=50", "25.0000001")
     assert far.returncode == 3
     assert "25.0000001 mm is outside the travel 0–25 mm" in far.stderr
     for text in ("nan", "inf"):
-        bad = _ocfn("stage", "move", "--port", "sim://", text)
+        bad = run_ocfn("stage", "move", "--port", "sim://", text)
         assert bad.returncode == 2, bad.stderr
         no_traceback(bad.stderr)
         assert "expected a finite number of mm" in bad.stderr

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from inspection.cli import main
-from tests.helpers.files import ROOT, hashes, no_traceback
+from tests.helpers.files import ROOT, hashes, no_traceback, run_ocfn
 from tests.helpers.stage import serve_sim
 
 
@@ -79,11 +79,6 @@ def test_item05_a_locked_run_folder_is_refused(interrupted_run, capsys):
         os.close(fd)
 
 
-def _ocfn(*args, timeout=60):
-    return subprocess.run([sys.executable, "-m", "inspection", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-
-
 @pytest.fixture
 def sim_server(tmp_path):
     link = tmp_path / "stage"
@@ -97,24 +92,24 @@ def test_item06_the_stage_port_is_exclusive(sim_server):
     link, _ = sim_server
     with open_stage(str(link), speedup=20) as stage:
         stage.home()
-        second = _ocfn("stage", "move", "--port", link, "1.0")
+        second = run_ocfn("stage", "move", "--port", link, "1.0")
         assert second.returncode == 5, second.stderr
         no_traceback(second.stderr)
         assert "is in use by another process" in second.stderr
         assert abs(stage.move_absolute(2.0) - 2.0) < 1e-3  # the first client's move is whole
     # once the first client is gone, the port is free again
-    assert _ocfn("stage", "position", "--port", link).returncode == 0
+    assert run_ocfn("stage", "position", "--port", link).returncode == 0
 
 
 def test_item06_serve_sim_refuses_a_live_link(sim_server):
     link, first = sim_server
     target = os.readlink(link)
-    second = _ocfn("stage", "serve-sim", "--link", link, timeout=20)
+    second = run_ocfn("stage", "serve-sim", "--link", link, timeout=20)
     assert second.returncode == 2
     no_traceback(second.stderr)
     assert "points at the live terminal" in second.stderr
     assert os.readlink(link) == target and first.poll() is None  # the first one still serves
-    assert _ocfn("stage", "position", "--port", link).returncode == 0
+    assert run_ocfn("stage", "position", "--port", link).returncode == 0
 
 
 def test_item07_a_failed_report_leaves_the_run_folder_as_it_was(tmp_path, capsys, monkeypatch):

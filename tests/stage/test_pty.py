@@ -17,14 +17,10 @@ from stage import messages as m
 from stage.errors import ConnectionLostError
 from stage.kdc101 import open_stage
 from stage.messages import MsgId
+from tests.helpers.files import run_ocfn
 from tests.helpers.stage import serve_sim
 
 TIME_SCALE = 20.0
-
-
-def _ocfn(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "inspection.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -60,16 +56,16 @@ def test_driver_over_the_pty(server):
 
 def test_cli_commands_and_exit_codes(server):
     link, _ = server
-    r = _ocfn("stage", "move", "--port", str(link), "2.5")
+    r = run_ocfn("stage", "move", "--port", str(link), "2.5")
     assert r.returncode == 0, r.stderr
     assert "verified at 2.49998" in r.stdout  # the nearest count to 2.5 mm
     assert "µm" in r.stdout and "homed" in r.stdout
-    r = _ocfn("stage", "position", "--port", str(link))
+    r = run_ocfn("stage", "position", "--port", str(link))
     assert r.returncode == 0 and r.stdout.startswith("2.49998")
-    r = _ocfn("stage", "move", "--port", str(link), "26")
+    r = run_ocfn("stage", "move", "--port", str(link), "26")
     assert r.returncode == 3
     assert "outside the travel 0–25 mm" in r.stderr
-    r = _ocfn("stage", "info", "--port", str(link) + "-missing")
+    r = run_ocfn("stage", "info", "--port", str(link) + "-missing")
     assert r.returncode == 5 and "cannot open serial port" in r.stderr
 
 
