@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from inspection.errors import RecipeError
 from inspection.recipe import CardSpec, SweepSpec, load_recipe, parse_recipe
+from tests.helpers.files import ROOT
 from tests.helpers.recipes import make_recipe
-
-ROOT = Path(__file__).resolve().parents[2]
 
 SWEEP = make_recipe(rig={"calibration": "from-camera", "camera": {"seed": 3}},
                     acceptance={"slope": {"within": [0.98, 1.02]},

@@ -15,9 +15,8 @@ import pandas as pd
 import pytest
 
 from inspection.cli import main
+from tests.helpers.files import ROOT
 from tests.helpers.recipes import mini_sweep
-
-ROOT = Path(__file__).resolve().parents[2]
 
 MINI = mini_sweep(rig={"stage": {"url": "sim://?time_scale=20"}})
 
