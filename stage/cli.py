@@ -46,7 +46,8 @@ def _print_status(stage) -> None:
 
 
 def _with_stage(args: argparse.Namespace, action) -> int:
-    from stage import StageError, open_stage
+    from stage.errors import StageError
+    from stage.kdc101 import open_stage
 
     try:
         with open_stage(args.port, actuator=args.actuator) as stage:
@@ -107,7 +108,7 @@ def _stop(args: argparse.Namespace) -> int:
 
 
 def _serve_sim(args: argparse.Namespace) -> int:
-    from stage import StageError
+    from stage.errors import StageError
     from stage.pty_server import serve
     from stage.sim import SimKDC101, SimOptions
     from stage.simlink import FaultConfig, SimLink
@@ -132,29 +133,23 @@ def register(subparsers) -> None:
     sub = parser.add_subparsers(dest="stage_command", metavar="ACTION")
     sub.required = True
 
-    def common(p: argparse.ArgumentParser) -> None:
+    actions = {}
+    for name, func, text in (
+            ("info", _info, "model, serial, firmware, motion profile and status"),
+            ("home", _home, "home the stage and wait until homed"),
+            ("move", _move, "move to a position (or by a distance) in mm"),
+            ("position", _position, "print the position from the position counter"),
+            ("stop", _stop, "stop the motor")):
+        p = actions[name] = sub.add_parser(name, help=text)
         p.add_argument("--port", required=True,
                        help="serial port path, serial://PATH, sim://[?options] or spy://URL")
         p.add_argument("--actuator", default="Z925", help="actuator profile (default Z925)")
-
-    p = sub.add_parser("info", help="model, serial, firmware, motion profile and status")
-    common(p)
-    p.set_defaults(func=_info)
-    p = sub.add_parser("home", help="home the stage and wait until homed")
-    common(p)
-    p.set_defaults(func=_home)
-    p = sub.add_parser("move", help="move to a position (or by a distance) in mm")
-    common(p)
-    p.add_argument("position_mm", type=_finite_mm, metavar="POSITION_MM")
-    p.add_argument("--relative", action="store_true", help="move by POSITION_MM instead")
-    p.set_defaults(func=_move)
-    p = sub.add_parser("position", help="print the position from the position counter")
-    common(p)
-    p.set_defaults(func=_position)
-    p = sub.add_parser("stop", help="stop the motor")
-    common(p)
-    p.add_argument("--profiled", action="store_true", help="decelerate instead of stopping now")
-    p.set_defaults(func=_stop)
+        p.set_defaults(func=func)
+    actions["move"].add_argument("position_mm", type=_finite_mm, metavar="POSITION_MM")
+    actions["move"].add_argument("--relative", action="store_true",
+                                 help="move by POSITION_MM instead")
+    actions["stop"].add_argument("--profiled", action="store_true",
+                                 help="decelerate instead of stopping now")
 
     p = sub.add_parser("serve-sim", help="serve a simulated KDC101 + PT1-Z9 on a pseudo-terminal")
     p.add_argument("--link", required=True, help="symlink to create, pointing at the pty")

@@ -89,27 +89,36 @@ def split_frames(
     discarded : int
         Bytes skipped because they did not start a valid frame.
     """
+    frames, consumed, discarded, _ = _split(buf, expect_dest, expect_source)
+    return frames, consumed, discarded
+
+
+def _split(buf: bytes | bytearray, expect_dest: int,
+           expect_source: int) -> tuple[list[Frame], int, int, int]:
+    """:func:`split_frames`, also counting the runs of discarded bytes (resynchronisations)."""
     frames: list[Frame] = []
-    pos = discarded = 0
+    pos = discarded = runs = 0
+    skipping = False
     n = len(buf)
     while n - pos >= HEADER_SIZE:
         size = header_length(buf[pos:pos + HEADER_SIZE], expect_dest=expect_dest,
                              expect_source=expect_source)
-        if size is None:
-            pos += 1
-            discarded += 1
-            continue
-        if n - pos < size:
+        if size is not None and n - pos < size:
             break  # a partial frame: wait for the rest
-        frame = decode_frame(bytes(buf[pos:pos + size]))
-        if frame.data is not None and frame.msg_id in _CHANNEL_FIRST and \
-                struct.unpack_from("<H", frame.data)[0] != CHANNEL:
-            pos += 1  # a header that happened to fit, but its packet is not ours: resync
-            discarded += 1
-            continue
-        frames.append(frame)
-        pos += size
-    return frames, pos, discarded
+        if size is not None:
+            frame = decode_frame(bytes(buf[pos:pos + size]))
+            if frame.data is None or frame.msg_id not in _CHANNEL_FIRST or \
+                    struct.unpack_from("<H", frame.data)[0] == CHANNEL:
+                frames.append(frame)
+                pos += size
+                skipping = False
+                continue
+            # else a header that happened to fit, but its packet is not ours: resync
+        pos += 1
+        discarded += 1
+        runs += 0 if skipping else 1
+        skipping = True
+    return frames, pos, discarded, runs
 
 
 class FrameParser:
@@ -127,16 +136,17 @@ class FrameParser:
         self.expect_source = DEVICE if expect_dest == HOST else HOST
         self._buf = bytearray()
         self.discarded = 0  #: bytes skipped so far while resynchronising
+        self.resyncs = 0  #: runs of skipped bytes so far (each one a resynchronisation)
         self.frames = 0  #: frames decoded so far
 
     def feed(self, data: bytes) -> list[Frame]:
         """Add bytes; return the frames that are now complete."""
         self._buf += data
-        frames, consumed, discarded = split_frames(
-            self._buf, expect_dest=self.expect_dest, expect_source=self.expect_source
-        )
+        frames, consumed, discarded, runs = _split(self._buf, self.expect_dest,
+                                                   self.expect_source)
         del self._buf[:consumed]
         self.discarded += discarded
+        self.resyncs += runs
         self.frames += len(frames)
         return frames
 

@@ -27,9 +27,10 @@ from __future__ import annotations
 
 import random
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from stage import messages as m
+import stage.messages as m
 from stage.messages import BIT, Frame, MsgId
 from stage.motion import Deceleration, Trapezoid
 from stage.units import (
@@ -366,7 +367,7 @@ class SimKDC101:
         return self._stop(frame.param2 != 2, now)
 
 
-_HANDLERS = {
+_HANDLERS: dict[int, Callable[[SimKDC101, Frame, float], list[bytes]]] = {
     MsgId.HW_REQ_INFO: SimKDC101._h_info,
     MsgId.HW_START_UPDATEMSGS: SimKDC101._h_updates,
     MsgId.HW_STOP_UPDATEMSGS: SimKDC101._h_updates,

@@ -24,7 +24,7 @@ import time
 from dataclasses import dataclass, field, fields
 from urllib.parse import parse_qsl
 
-from stage import messages as m
+import stage.messages as m
 from stage.errors import ConnectionLostError, StageError
 from stage.framing import FrameParser
 from stage.sim import SimKDC101, SimOptions
@@ -159,8 +159,11 @@ class SimLink:
             return max(0.0, self.device.clock.wall_seconds(min(times) - self.device.clock.now()))
 
 
-def parse_sim_url(url: str) -> tuple[SimOptions, FaultConfig]:
-    """Options of a ``sim://?...`` URL (see the module docstring for the grammar)."""
+def parse_sim_url(url: str, *, actuator: str | None = None) -> tuple[SimOptions, FaultConfig]:
+    """Options of a ``sim://?...`` URL (see the module docstring for the grammar).
+
+    ``actuator`` is the one simulated when the URL names none (else Z925).
+    """
     if not url.startswith("sim://"):
         raise StageError(f"not a simulator URL: {url!r} (expected sim://[?options])")
     rest = url[len("sim://"):]
@@ -190,6 +193,8 @@ def parse_sim_url(url: str) -> tuple[SimOptions, FaultConfig]:
         except ValueError:
             raise StageError(f"simulator option {key}={value!r} in {url!r} is not a number") \
                 from None
+    if actuator is not None:
+        sim_kwargs.setdefault("actuator", actuator)
     options = SimOptions(**sim_kwargs)  # type: ignore[arg-type]
     fault_kwargs.setdefault("seed", options.seed)
     return options, FaultConfig(**fault_kwargs)  # type: ignore[arg-type]
@@ -204,13 +209,19 @@ class SimTransport:
         self._closed = False
 
     @classmethod
-    def from_url(cls, url: str) -> SimTransport:
-        options, faults = parse_sim_url(url)
+    def from_url(cls, url: str, *, actuator: str | None = None) -> SimTransport:
+        """The simulator a ``sim://`` URL describes (``actuator`` where the URL names none)."""
+        options, faults = parse_sim_url(url, actuator=actuator)
         return cls(SimLink(SimKDC101(options), faults))
 
     @property
     def device(self) -> SimKDC101:
         return self.link.device
+
+    @property
+    def speedup(self) -> float:
+        """The simulated clock's ``time_scale``."""
+        return self.device.clock.time_scale
 
     def _check(self) -> None:
         if self._closed:

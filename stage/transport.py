@@ -8,15 +8,17 @@ URL grammar::
 
 ``read`` returns ``b""`` when nothing came within the timeout and raises
 :class:`~stage.errors.ConnectionLostError` when the link is gone; it never blocks longer than
-asked.
+asked. Each transport also says how fast the controller's clock runs (``speedup``: 1 for
+hardware, a simulator's ``time_scale``), so the driver need not look at the URL.
 """
 
 from __future__ import annotations
 
 import errno
+import logging
 import sys
 import time
-from typing import Protocol, TextIO
+from typing import Any, Protocol, TextIO
 
 from stage.errors import ConnectionLostError, PortInUseError, StageError
 from stage.framing import FrameParser
@@ -26,9 +28,16 @@ BAUD_RATE = 115200
 PURGE_DWELL_S = 0.05  #: Thorlabs' start-up waits, before and after purging the buffers
 WRITE_TIMEOUT_S = 1.0
 
+log = logging.getLogger(__name__)
+
 
 class Transport(Protocol):
     """What the driver needs from a link to the controller."""
+
+    @property
+    def speedup(self) -> float:
+        """Simulated seconds per real second of the controller's clock (1 for hardware)."""
+        ...
 
     def write(self, data: bytes) -> None: ...
 
@@ -44,6 +53,8 @@ class SerialTransport:
     wait 50 ms, set RTS/CTS flow control, set RTS. On a pseudo-terminal baud rate and flow control
     mean nothing and setting RTS fails with ENOTTY (or EINVAL); that failure is tolerated.
     """
+
+    speedup = 1.0  #: a real controller keeps real time
 
     def __init__(self, port: str) -> None:
         import serial  # pyserial: imported here so that ``sim://`` users never need a port
@@ -81,6 +92,7 @@ class SerialTransport:
                     f"exclusively); stop that client first") from exc
             raise ConnectionLostError(f"cannot open serial port {port!r}: {exc}") from exc
         self._ser = ser
+        log.info("opened serial port %s (%d baud, RTS/CTS)", port, BAUD_RATE)
 
     def write(self, data: bytes) -> None:
         try:
@@ -104,6 +116,8 @@ class SerialTransport:
             raise ConnectionLostError(f"reading from {self.port!r} failed: {exc}") from exc
 
     def close(self) -> None:
+        if self._ser.is_open:
+            log.debug("closing serial port %s", self.port)
         self._ser.close()
 
 
@@ -117,8 +131,12 @@ class SpyTransport:
         self._rx = FrameParser(expect_dest=HOST)
         self._t0 = time.monotonic()
 
-    def __getattr__(self, name: str):  # reach the inner transport's extras (the simulator)
+    def __getattr__(self, name: str) -> Any:  # reach the inner transport's extras (simulator)
         return getattr(self.inner, name)
+
+    @property
+    def speedup(self) -> float:
+        return self.inner.speedup
 
     def _log(self, direction: str, data: bytes, parser: FrameParser) -> None:
         names = ", ".join(str(f) for f in parser.feed(data))
@@ -141,16 +159,20 @@ class SpyTransport:
         self.inner.close()
 
 
-def open_transport(url: str) -> Transport:
-    """The transport a URL or port path names (grammar in the module docstring)."""
+def open_transport(url: str, *, actuator: str | None = None) -> Transport:
+    """The transport a URL or port path names (grammar in the module docstring).
+
+    ``actuator`` is the actuator the driver expects: a simulator whose URL names none
+    simulates that one (hardware has its own).
+    """
     if not isinstance(url, str) or not url:
         raise StageError(f"stage URL must be a non-empty string, got {url!r}")
     if url.startswith("spy://"):
-        return SpyTransport(open_transport(url[len("spy://"):]))
+        return SpyTransport(open_transport(url[len("spy://"):], actuator=actuator))
     if url.startswith("sim://"):
         from stage.simlink import SimTransport
 
-        return SimTransport.from_url(url)
+        return SimTransport.from_url(url, actuator=actuator)
     if url.startswith("serial://"):
         path = url[len("serial://"):]
         if not path:
