@@ -3,6 +3,8 @@
 Each sub-command lives beside the code it drives and exposes ``register(subparsers)``, which adds
 its parser and sets ``func`` to a handler ``(args) -> int``. Modules import their heavy
 dependencies (NumPy, OpenCV, Open3D) inside the handlers, so ``ocfn --help`` stays fast.
+``-v``/``--verbose`` and ``--log-file PATH`` before the sub-command (and after ``ocfn stage``)
+set up logging (:mod:`inspection.logs`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Sequence
 
 import exitcodes
 from inspection import __version__
+from inspection.logs import add_logging_options, set_up_logging
 
 #: sub-command name -> module that registers it (order is the order of ``ocfn --help``)
 COMMANDS: dict[str, str] = {
@@ -46,11 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=exitcodes.help_epilog(),
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    add_logging_options(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for module_name in COMMANDS.values():
         module = importlib.import_module(module_name)
         module.register(sub)
+    add_logging_options(sub.choices["stage"], inherit=True)  # ``ocfn run -v`` is run's own
     return parser
 
 
@@ -81,6 +86,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``ocfn`` command line; returns the process exit status (``exitcodes``)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        set_up_logging(args.log_verbosity, args.log_file)
+    except OSError as exc:
+        print(f"ocfn: error: --log-file: {os_error_message(exc)}", file=sys.stderr)
+        return exitcodes.IO_ERROR
     user_errors = _user_errors()
     try:
         return int(args.func(args) or 0)

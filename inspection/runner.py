@@ -10,6 +10,7 @@ entry is written; Ctrl-C (SIGINT), SIGTERM or a hardware error stops the stage, 
 from __future__ import annotations
 
 import inspect
+import logging
 import signal
 import sys
 import time
@@ -34,6 +35,9 @@ from inspection.plans import (
 )
 from inspection.recipe import CaptureSpec, Recipe, SweepSpec
 from inspection.store import RunLock, RunStore
+from stage.connection import LinkStats
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -75,6 +79,7 @@ class Runner:
             Checkpoint: self.checkpoint,
             Summarise: self.summarise,
         }
+        self._link_at_begin: LinkStats | None = None  # the stage link's counters at _begin
 
     def run(self, plan: Iterator[Message]) -> None:
         """Interpret every message, skipping the steps the journal already holds."""
@@ -182,7 +187,13 @@ class Runner:
         entry["capture"] = [dict(_metadata(c)) for c in ctx.captures]
         entry["elapsed_s"] = round(time.perf_counter() - ctx.step_started, 3)
         entry["phase_s"] = {k: round(v, 3) for k, v in ctx.phases.items()}
+        link, before = _link_stats(ctx.stage), self._link_at_begin
+        delta = link - before if link is not None and before is not None else None
+        if delta is not None:  # the stage link's sends, resends and resyncs during this step
+            entry["link"] = delta.as_dict()
         ctx.store.journal(entry)
+        log.info("step %s done in %.1f s%s", step, entry["elapsed_s"],
+                 f"; stage link: {delta}" if delta is not None else "")
         if ctx.progress is not None:
             ctx.progress.update(1)
         if ctx.verbose:
@@ -203,6 +214,8 @@ class Runner:
         self.ctx.phases = {}
         self.ctx.current_step = step
         self.ctx.step_started = time.perf_counter()
+        self._link_at_begin = _link_stats(self.ctx.stage)
+        log.debug("step %s begins", step)
         if self.ctx.progress is not None and step is not None:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
 
@@ -315,6 +328,12 @@ def step_line(entry: dict[str, Any], *, total: int | None = None) -> str:
                      f"{len(depths)} regions")
     parts.append(f"{entry.get('elapsed_s', 0):.1f} s")
     return ": ".join(parts[:1]) + ": " + ", ".join(parts[1:])
+
+
+def _link_stats(stage: Any) -> LinkStats | None:
+    """The counters of the stage's link, or None for a stage that keeps none."""
+    stats = getattr(stage, "link_stats", None)
+    return stats if isinstance(stats, LinkStats) else None
 
 
 def _truth_field(truth: Any, name: str) -> Any:

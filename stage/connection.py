@@ -53,6 +53,10 @@ class LinkStats:
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
 
+    def __str__(self) -> str:
+        return (f"{self.sends} sends, {self.resends} resends, {self.resyncs} resyncs "
+                f"({self.garbled_bytes} garbled bytes)")
+
 
 class AptConnection:
     """The reader thread and the request/wait primitives the driver is built on."""

@@ -62,6 +62,9 @@ def test_garbage_before_a_reply_is_skipped():
         assert stage.position() == pytest.approx(42 / 34554.96)
     assert transport.pairs == []
     assert stage.conn.parser.discarded > 0
+    stats = stage.link_stats  # six writes, one of them the resent request for HOMEPARAMS
+    assert (stats.sends, stats.resends) == (6, 1)
+    assert stats.resyncs >= 1 and stats.garbled_bytes == stage.conn.parser.discarded
 
 
 def test_delayed_replies_within_the_timeout_are_fine_beyond_it_time_out():

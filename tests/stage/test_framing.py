@@ -30,6 +30,7 @@ def test_garbage_is_skipped():
     frames = p.feed(b"\x00\xff\x13" + STATUS + b"\x64\x04" + HOMED)
     assert _names(frames) == ["MOT_GET_DCSTATUSUPDATE", "MOT_MOVE_HOMED"]
     assert p.discarded == 5
+    assert p.resyncs == 2  # two runs of garbage: 3 bytes, then 2
 
 
 def test_partial_frame_waits_for_the_rest():
