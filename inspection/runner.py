@@ -387,6 +387,8 @@ def execute(context: RunContext, plan: Iterator[Message]) -> str:
         signal.signal(signal.SIGTERM, _on_sigterm)
     if store.lock is None or not store.lock.held:  # a caller that did not lock the folder
         store.lock = RunLock.acquire(store.root)
+    log.info("run %s: %s steps planned, %d already done", store.run_id,
+             store.manifest.get("planned_steps"), len(store.completed_steps))
     try:
         Runner(context).run(plan)
     except KeyboardInterrupt as exc:
@@ -426,6 +428,7 @@ def execute(context: RunContext, plan: Iterator[Message]) -> str:
         if _main_thread():
             signal.signal(signal.SIGTERM, previous)
     store.set_status("completed")
+    log.info("run %s: completed", store.run_id)
     return store.status
 
 

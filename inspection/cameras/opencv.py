@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import numpy as np
 
 from inspection.cameras.base import CameraBase, Capture, utc_timestamp
 from inspection.errors import CameraError
+
+log = logging.getLogger(__name__)
 
 
 class OpenCVCamera(CameraBase):
@@ -61,17 +64,20 @@ class OpenCVCamera(CameraBase):
             cap.release()
             raise CameraError(f"camera device {self.device!r} cannot be opened (is it "
                               "connected, and not in use by another program?)")
+        backend = cap.getBackendName()
         if self.bit_depth == 16:
-            cap.set(cv2.CAP_PROP_CONVERT_RGB, 0)
+            _apply(cap, cv2.CAP_PROP_CONVERT_RGB, 0, "raw frames (CONVERT_RGB 0)")
         if self._requested["exposure_ms"] is not None:
             value = float(self._requested["exposure_ms"])
-            if cap.getBackendName() == "V4L2":
-                cap.set(cv2.CAP_PROP_AUTO_EXPOSURE, 1)  # V4L2 "manual" mode
+            if backend == "V4L2":
+                _apply(cap, cv2.CAP_PROP_AUTO_EXPOSURE, 1, "manual exposure")  # V4L2 "manual"
                 value *= 10.0  # V4L2 exposure_time_absolute counts 100 µs steps
-            cap.set(cv2.CAP_PROP_EXPOSURE, value)
+            _apply(cap, cv2.CAP_PROP_EXPOSURE, value, "exposure")
         if self._requested["gain"] is not None:
-            cap.set(cv2.CAP_PROP_GAIN, float(self._requested["gain"]))
+            _apply(cap, cv2.CAP_PROP_GAIN, float(self._requested["gain"]), "gain")
         self._cap = cap
+        log.info("camera %r opened (backend %s, %d-bit, average %d, requested %s)", self.device,
+                 backend, self.bit_depth, self.average, self._requested)
         return self
 
     def __enter__(self) -> OpenCVCamera:
@@ -80,10 +86,11 @@ class OpenCVCamera(CameraBase):
     def _read_one(self) -> np.ndarray:
         import cv2
 
-        for _ in range(self._timeout):
+        for attempt in range(1, self._timeout + 1):
             ok, frame = self._cap.read()
             if ok and frame is not None:
                 break
+            log.debug("camera %r: no frame on read %d of %d", self.device, attempt, self._timeout)
         else:
             raise CameraError(f"camera device {self.device!r} delivered no frame "
                               f"({self._timeout} tries)")
@@ -139,7 +146,15 @@ class OpenCVCamera(CameraBase):
         if self._cap is not None:
             self._cap.release()
             self._cap = None
+            log.debug("camera %r closed after %d capture(s)", self.device, self.frame_count)
         super().close()
+
+
+def _apply(cap: Any, prop: int, value: float, what: str) -> None:
+    """Set a capture property; a refusal is logged (what the device kept is in the metadata)."""
+    if not cap.set(prop, value):
+        log.info("the camera refused the %s setting (%g); see the recorded metadata",
+                    what, value)
 
 
 def _reported(value: float, requested: float | None) -> float | None:

@@ -8,40 +8,20 @@ import logging
 import pytest
 
 from inspection.plans import Checkpoint, Home, Move
-from inspection.recipe import parse_recipe
 from inspection.runner import RunContext, Runner
 from inspection.store import RunStore
 from stage.kdc101 import open_stage
 
-RECIPE = """
-name = "link-sweep"
-kind = "stage_sweep"
-[rig.camera]
-type = "virtual"
-scene = "resolution-target"
-[rig.stage]
-url = "sim://"
-[sweep]
-start_mm = 1.0
-step_um = 30.0
-count = 6
-settle_s = 0.0
-[sweep.regions]
-box_px = [8, 8, 48, 32]
-rows = 2
-cols = 3
-"""
 TARGETS = [1.0, 1.03, 4.0, 4.03, 0.5, 0.53]
 
 
 def _journal(tmp_path, url):
     """Home, then move and checkpoint each target on the stage ``url`` names; the steps."""
-    recipe = parse_recipe(RECIPE, source=tmp_path / "link.toml")
-    store = RunStore.create(tmp_path / "runs", name=recipe.name, kind=recipe.kind,
-                            recipe_text=recipe.text, calibration={}, stage={},
-                            camera={"type": "none"})
+    store = RunStore.create(tmp_path / "runs", name="link-sweep", kind="stage_sweep",
+                            recipe_text="", calibration={}, stage={}, camera={"type": "none"})
     with open_stage(url, reply_timeout_s=0.1, margin_s=0.3) as stage:
-        ctx = RunContext(recipe=recipe, store=store, camera=None, calibration=None,
+        # Move and Checkpoint alone use neither the recipe nor a camera
+        ctx = RunContext(recipe=None, store=store, camera=None, calibration=None,
                          options=None, stage=stage, log=lambda s: None)
         plan = [Home()]
         for i, mm in enumerate(TARGETS):
