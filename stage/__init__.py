@@ -8,6 +8,7 @@
 """
 
 from stage.api import DeviceInfo, Stage, StageStatus
+from stage.connection import LinkStats
 from stage.errors import (
     ConnectionLostError,
     DeviceError,
@@ -28,6 +29,7 @@ __all__ = [
     "DeviceError",
     "DeviceInfo",
     "LimitError",
+    "LinkStats",
     "MotionError",
     "ProtocolError",
     "Stage",

@@ -13,6 +13,7 @@ from stage.errors import DeviceError, MotionError, StageError
 from stage.kdc101 import KDC101, open_stage
 from stage.messages import MsgId
 from stage.sim import UNACKED_LIMIT
+from stage.transport import SerialTransport
 from stage.units import status_velocity_to_mm_s
 
 
@@ -95,6 +96,17 @@ def test_open_stage_options_reach_the_simulator():
         assert stage.identify().serial == "27999999"
         assert stage.travel_mm == (0.0, 6.0)
         assert stage.speedup == 50.0
+
+
+def test_transports_say_what_the_driver_needs_without_url_sniffing(capsys):
+    # through spy://, the simulator still learns the actuator and tells its clock's speed
+    with open_stage("spy://sim://?time_scale=40", actuator="Z912") as stage:
+        assert stage.transport.speedup == 40.0 and stage.speedup == 40.0
+        assert stage.transport.device.profile.name == "Z912"
+    # an actuator the URL names is the one simulated; speedup given by the caller wins
+    with open_stage("sim://?time_scale=40&actuator=Z906", actuator="Z925", speedup=8) as stage:
+        assert stage.transport.device.profile.name == "Z906" and stage.speedup == 8.0
+    assert SerialTransport.speedup == 1.0  # hardware keeps real time
 
 
 def test_status_while_cruising_reports_velocity_and_motion():
