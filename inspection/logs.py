@@ -21,7 +21,8 @@ _TAG = "_ocfn_handler"  # marks the handlers set_up_logging installed, so a seco
 
 
 class _CurrentStderr(logging.StreamHandler):  # type: ignore[type-arg]
-    """Writes to whatever ``sys.stderr`` is at the time of the record (tests swap it)."""
+    """Writes to whatever ``sys.stderr`` is at the time of the record (tests swap it), through
+    ``tqdm.write`` once tqdm is in use, so that a record does not break a progress bar."""
 
     @property  # type: ignore[override]
     def stream(self) -> TextIO:
@@ -30,6 +31,16 @@ class _CurrentStderr(logging.StreamHandler):  # type: ignore[type-arg]
     @stream.setter
     def stream(self, value: TextIO) -> None:
         pass
+
+    def emit(self, record: logging.LogRecord) -> None:
+        tqdm = sys.modules.get("tqdm")
+        if tqdm is None:
+            super().emit(record)
+            return
+        try:
+            tqdm.tqdm.write(self.format(record), file=sys.stderr)
+        except Exception:  # noqa: BLE001 - logging's own rule: report, never raise
+            self.handleError(record)
 
 
 def _own_or_warning(record: logging.LogRecord) -> bool:

@@ -53,3 +53,14 @@ def test_an_unwritable_log_file_is_an_io_error(tmp_path, capsys):
     code = main(["--log-file", str(tmp_path / "missing" / "x.log"), "stage", "position",
                  "--port", "sim://"])
     assert code == 8 and "--log-file" in capsys.readouterr().err
+
+
+def test_other_libraries_show_warnings_only(capsys):
+    set_up_logging(2)
+    logging.getLogger("PIL.Image").info("a library's detail")
+    logging.getLogger("PIL.Image").warning("a library's warning")
+    logging.getLogger("stage.moves").debug("our detail")
+    err = capsys.readouterr().err
+    assert "a library's detail" not in err
+    assert "WARNING PIL.Image: a library's warning" in err
+    assert "DEBUG stage.moves: our detail" in err
