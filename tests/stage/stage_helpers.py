@@ -13,6 +13,8 @@ class ScriptedTransport:
     """A transport that plays a transcript: each write must equal the next expected bytes, and
     is answered with the bytes paired with it (pymeasure's ``expected_protocol`` idea)."""
 
+    speedup = 1.0  # the Transport protocol's clock rate: a transcript has no clock of its own
+
     def __init__(self, pairs: list[tuple[bytes, bytes]]) -> None:
         self.pairs = list(pairs)
         self.written: list[bytes] = []
