@@ -20,11 +20,11 @@ FILE_FORMAT = "%(asctime)s %(levelname)s %(name)s [%(threadName)s]: %(message)s"
 _TAG = "_ocfn_handler"  # marks the handlers set_up_logging installed, so a second call replaces
 
 
-class _CurrentStderr(logging.StreamHandler):  # type: ignore[type-arg]
+class _CurrentStderr(logging.StreamHandler):
     """Writes to whatever ``sys.stderr`` is at the time of the record (tests swap it), through
     ``tqdm.write`` once tqdm is in use, so that a record does not break a progress bar."""
 
-    @property  # type: ignore[override]
+    @property
     def stream(self) -> TextIO:
         return sys.stderr
 
