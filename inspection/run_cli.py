@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import sys
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
@@ -21,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import exitcodes
+from inspection.dry_run import dry_run_recipe, stage_travel
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -148,34 +147,6 @@ def open_rig(recipe, *, calibration=None) -> Iterator[tuple[Any, Any, Any]]:
         yield stage, camera, calibration
 
 
-def pipeline_options(recipe):
-    """The recipe's ``[ocfn]`` table as :class:`ocfn.pipeline.PipelineOptions`.
-
-    Sub-tables (``[ocfn.stereo]``, ``[ocfn.refinement]``) replace fields of the default
-    parameter objects; a value the pipeline rejects is a recipe error naming the key.
-    """
-    from dataclasses import is_dataclass, replace
-
-    from inspection.errors import RecipeError
-    from ocfn.pipeline import PipelineOptions
-
-    defaults = PipelineOptions()
-    values = {}
-    for key, value in recipe.ocfn.items():
-        default = getattr(defaults, key, None)
-        try:
-            values[key] = (replace(default, **value)
-                           if isinstance(value, dict) and is_dataclass(default) else value)
-        except (TypeError, ValueError) as exc:
-            problem = f"{recipe.source}: ocfn.{key}: {exc}"
-            raise RecipeError(problem, [problem]) from exc
-    try:
-        return PipelineOptions(**values)
-    except (TypeError, ValueError) as exc:
-        problem = f"{recipe.source}: ocfn: {exc}"
-        raise RecipeError(problem, [problem]) from exc
-
-
 def _identity(obj: Any) -> dict[str, Any]:
     if is_dataclass(obj):
         return asdict(obj)
@@ -194,7 +165,7 @@ def run_recipe(path: Path, *, out: Path, verbose: bool = False, report: bool = T
 
     recipe = load_recipe(path)
     planned = sum(isinstance(m, Checkpoint) for m in plan_for(recipe))
-    check_plan(recipe, _travel(recipe))
+    check_plan(recipe, stage_travel(recipe))
     with open_rig(recipe) as (stage, camera, calibration):
         stage_id = None
         if stage is not None:
@@ -250,7 +221,7 @@ def resume_run(run_dir: Path, *, verbose: bool = False, report: bool = True,
         source = store.manifest["recipe"].get("source") or str(store.path("recipe.toml"))
         recipe = parse_recipe(store.path("recipe.toml").read_text(encoding="utf-8"),
                               source=source, check_paths=False)
-        check_plan(recipe, _travel(recipe))
+        check_plan(recipe, stage_travel(recipe))
         calibration = load_calibration(calib_path)
         done = len(store.completed_steps)
         print(f"resuming {store.root} after {done} completed step(s)", flush=True)
@@ -295,7 +266,7 @@ def _execute(recipe, store, stage, camera, calibration, verbose: bool) -> None:
     with tqdm(total=planned, initial=len(store.completed_steps), unit="step",
               desc=recipe.name, file=sys.stderr, dynamic_ncols=True) as bar:
         context = RunContext(recipe=recipe, store=store, camera=camera,
-                             calibration=calibration, options=pipeline_options(recipe),
+                             calibration=calibration, options=recipe.options,
                              stage=stage, verbose=verbose, progress=bar, log=tqdm.write)
         try:
             execute(context, plan_for(recipe))
@@ -316,11 +287,8 @@ def _finish(store, *, report: bool, operator: str | None) -> int:
 
 
 def _report(run_dir: Path, operator: str | None) -> int:
-    try:
-        from reports import build_report
-    except ImportError:
-        print("report: skipped (the reports package has no build_report yet)", file=sys.stderr)
-        return exitcodes.OK
+    from reports import build_report
+
     try:
         pdf = build_report(run_dir, operator=operator)
     except Exception as exc:  # noqa: BLE001 - the run is complete; the report is reported
@@ -393,82 +361,3 @@ def verdict_lines(analysis: dict[str, Any]) -> list[str]:
         lines.append(f"  {c['name']}: {measured}, limit {c['comparison']} {c['limit']}: "
                      f"{c['status']}" + (f" ({c['note']})" if c.get("note") else ""))
     return lines
-
-
-# --- dry run ---------------------------------------------------------------------------------
-def dry_run_recipe(path: Path, *, out: Path = Path("runs")) -> int:
-    """Validate a recipe and walk its plan without hardware; prints the findings."""
-    from inspection.plans import dry_run, plan_for
-    from inspection.recipe import load_recipe
-
-    recipe = load_recipe(path)
-    notes: list[str] = []
-    travel = _travel(recipe)
-    frame_size, view_size = _frame_size(recipe, notes)
-    calib_size = frame_size
-    if recipe.rig.calibration != "from-camera":
-        from ocfn.calibration import load_calibration
-
-        calibration = load_calibration(recipe.rig.calibration)
-        calib_size = tuple(calibration.raw_size)
-        view_size = tuple(calibration.left.roi[2:])
-    width, height = frame_size or calib_size or (3072, 1300)
-    vw, vh = view_size or (1200, 1200)
-    probe = Path(out).absolute()
-    while not probe.exists() and probe != probe.parent:  # where --out would be created
-        probe = probe.parent
-    free = shutil.disk_usage(probe).free
-    if not os.access(probe, os.W_OK):
-        notes.append(f"problem: {out} is not writable (checked at {probe})")
-    report = dry_run(plan_for(recipe), travel_mm=travel, frame_size=frame_size,
-                     calibration_size=calib_size, bytes_per_frame=int(width * height * 2.02),
-                     bytes_per_step=int(vw * vh * 4 * 3 + 16384), disk_free_bytes=free)
-    print(f"{path}: {recipe.kind} {recipe.name!r}")
-    print(f"output: {out} (free space checked at {probe})")
-    if travel is not None:
-        print(f"stage travel: {travel[0]:g} .. {travel[1]:g} mm")
-    for line in notes + report.lines():
-        print(line)
-    failed = not report.ok or any(n.startswith("problem") for n in notes)
-    return exitcodes.FAIL if failed else exitcodes.OK
-
-
-def _travel(recipe) -> tuple[float, float] | None:
-    spec = recipe.rig.stage
-    if spec is None:
-        return None
-    if spec.travel_mm is not None:
-        return spec.travel_mm
-    try:
-        from stage.units import ACTUATORS
-    except ImportError:
-        return None
-    profile = ACTUATORS.get(spec.actuator)
-    return None if profile is None else (0.0, float(profile.travel_mm))
-
-
-def _frame_size(recipe, notes: list[str]):
-    """(raw frame size, view size) of the recipe's camera, found without hardware."""
-    spec = recipe.rig.camera
-    if spec.get("type") == "virtual":
-        from inspection.cameras import open_camera
-
-        camera = open_camera(spec, stage=None, base_dir=recipe.source.parent)
-        try:
-            cal = camera.calibration
-            return tuple(cal.raw_size), tuple(cal.left.roi[2:])
-        finally:
-            camera.close()
-    if spec.get("type") == "folder":
-        from inspection.store import read_frame
-
-        folder = Path(spec["path"])
-        files = sorted(p for p in folder.iterdir()
-                       if p.suffix.lower() in (".png", ".tif", ".tiff"))
-        if not files:
-            notes.append(f"problem: {folder} holds no frames (.png, .tif)")
-            return None, None
-        image = read_frame(files[0])
-        return (image.shape[1], image.shape[0]), None
-    notes.append("note: an OpenCV camera's frame size is only known once it is opened")
-    return None, None

@@ -263,12 +263,14 @@ def match_planes(nominal_mm: Sequence[float], found_mm: Sequence[float], *,
 
 def evaluate(criteria: Sequence[Criterion],
              values: dict[str, tuple[float | None, float | None]]) -> tuple[list[dict], str]:
-    """Judge each criterion by simple acceptance (the value against the limit, U not used).
+    """Judge each criterion by simple acceptance: the value against the limit.
 
-    The one implementation is :func:`inspection.analysis.judge.evaluate`; this is it with
-    ``rule="simple"``. ``margin`` is the distance to the nearest limit, positive inside; a
-    criterion whose value could not be measured FAILs; the verdict is PASS when every criterion
-    passes, FAIL otherwise.
+    This is :func:`inspection.analysis.judge.evaluate` with ``rule="simple"``: each row keeps
+    the uncertainty U given in ``values`` (``uncertainty``, ``text``) but U does not move the
+    decision. ``margin`` is the distance to the nearest limit, positive inside; a criterion
+    PASSes when its margin is >= 0, and one whose value could not be measured (None or not
+    finite) FAILs. The verdict is FAIL when any criterion fails, else PASS; with no criteria
+    nothing is judged and the verdict is PASS.
     """
     from inspection.analysis.judge import evaluate as judge_evaluate
 

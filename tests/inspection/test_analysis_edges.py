@@ -84,7 +84,7 @@ def test_card_recipe_on_the_virtual_rig_within_a_tenth_of_a_percent():
     from inspection.analysis.regions import fit_regions
     from inspection.plans import frame_seed
     from inspection.recipe import load_recipe
-    from inspection.run_cli import open_rig, pipeline_options
+    from inspection.run_cli import open_rig
     from inspection.runner import seeded_capture
     from ocfn.pipeline import run_pipeline
 
@@ -93,7 +93,7 @@ def test_card_recipe_on_the_virtual_rig_within_a_tenth_of_a_percent():
     assert spec.edge_margin_px > 0
     with open_rig(recipe) as (_, camera, calibration):
         capture = seeded_capture(camera, frame_seed(recipe.camera_seed(), 0, 0))
-        result = run_pipeline(capture.frame, calibration, pipeline_options(recipe))
+        result = run_pipeline(capture.frame, calibration, recipe.options)
     truth = capture.truth
 
     def errors_pct(margin):

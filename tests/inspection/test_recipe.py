@@ -160,17 +160,13 @@ def test_calibration_path_resolves_against_the_recipe(tmp_path):
 
 
 def test_nested_pipeline_tables_are_checked_and_applied():
-    pytest.importorskip("ocfn.pipeline")
-    from inspection.run_cli import pipeline_options
-
     text = SWEEP.replace("[sweep]", "[ocfn.refinement]\non_reject = \"nan\"\niterations = 3\n"
                                     "[sweep]")
-    options = pipeline_options(parse_recipe(text, source="r.toml"))
+    options = parse_recipe(text, source="r.toml").options
     assert options.refinement.on_reject == "nan" and options.refinement.iterations == 3
     with pytest.raises(RecipeError) as info:
         parse_recipe(text.replace("iterations = 3", "iteration = 3"), source="r.toml")
     assert any(p.startswith("r.toml: ocfn.refinement.iteration: unknown key")
                for p in info.value.problems)
     with pytest.raises(RecipeError, match="ocfn.refinement"):
-        pipeline_options(parse_recipe(text.replace("iterations = 3", "iterations = 0"),
-                                      source="r.toml"))
+        parse_recipe(text.replace("iterations = 3", "iterations = 0"), source="r.toml")

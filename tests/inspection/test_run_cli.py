@@ -67,8 +67,8 @@ def test_malformed_recipe_lists_every_problem(tmp_path, capsys):
                                           "[sweep]"))
     assert main(["run", str(recipe), "--out", str(tmp_path / "runs")]) == 2
     err = capsys.readouterr().err
-    assert "4 problems" in err
-    for key in ("sweep.count", "sweep.step_um", "acceptance.slope.unit"):
+    assert "5 problems" in err  # the camera's unknown key is found while parsing, too
+    for key in ("sweep.count", "sweep.step_um", "acceptance.slope.unit", "rig.camera.colour"):
         assert f"bad.toml: {key}: " in err
     assert not (tmp_path / "runs").exists()
 
