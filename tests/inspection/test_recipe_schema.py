@@ -137,3 +137,11 @@ def test_open_camera_checks_the_same_declaration():
         open_camera({"type": "opencv", "exposre_ms": 10})
     with pytest.raises(CameraError, match="average must be >= 1, got 0"):
         open_camera({"type": "opencv", "average": 0})
+
+
+def test_the_real_run_refuses_the_same_recipe_before_any_run_folder(tmp_path, capsys):
+    recipe = tmp_path / "r.toml"
+    recipe.write_text(SHOT.replace("[shot]", "[ocfn.stereo]\nblock_size = \"big\"\n[shot]"))
+    assert main(["run", str(recipe), "--out", str(tmp_path / "runs"), "--no-report"]) == 2
+    assert f"{recipe}: ocfn.stereo.block_size: expected an integer" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
