@@ -199,18 +199,27 @@ def _kind(hint: Any) -> str | None:
     return _TYPES.get(hint)
 
 
+def _hints(obj: Any) -> dict[str, Any]:
+    """Resolved annotations; none when one names a type only a type checker sees."""
+    try:
+        return typing.get_type_hints(obj)
+    except NameError:
+        return {}
+
+
 def declared(cls: type) -> list[FieldDecl]:
     """The keys a class declares: its dataclass fields, else its ``__init__`` keyword arguments."""
     if dataclasses.is_dataclass(cls):
-        hints = typing.get_type_hints(cls)
+        hints = _hints(cls)
         out = []
         for f in dataclasses.fields(cls):
             default = f.default
             if f.default_factory is not dataclasses.MISSING:
                 default = f.default_factory()
-            out.append(FieldDecl(f.name, _kind(hints[f.name]), default, f.metadata.get("rule")))
+            out.append(FieldDecl(f.name, _kind(hints.get(f.name)), default,
+                                 f.metadata.get("rule")))
         return out
-    hints = typing.get_type_hints(cls.__init__)  # type: ignore[misc]
+    hints = _hints(cls.__init__)  # type: ignore[misc]
     params = inspect.signature(cls.__init__).parameters.values()  # type: ignore[misc]
     return [FieldDecl(p.name, _kind(hints.get(p.name)),
                       _NO_DEFAULT if p.default is inspect.Parameter.empty else p.default, None)
@@ -222,7 +231,8 @@ def read_fields(check: Checker, table: Mapping[str, Any], where: str, cls: type,
                 lenient: bool = False) -> dict[str, Any]:
     """Check ``table`` against the keys ``cls`` declares; return the values given, by name.
 
-    Keys in ``custom`` are allowed but read by the caller (a box, a table of regions);
+    Keys in ``custom`` are allowed but read by the caller (a box, a table of regions); a key
+    whose type maps to no value kind is passed on as given, for the class to check;
     ``extra`` are further allowed keys that are not fields; ``lenient`` requires only the
     fields without a default (not those a rule marks required in a recipe). A missing
     required key or a wrong type is recorded and left out of the result (an out-of-range value
@@ -235,9 +245,10 @@ def read_fields(check: Checker, table: Mapping[str, Any], where: str, cls: type,
     for decl in decls:
         if decl.name in custom:
             continue
-        if decl.kind is None:
-            raise TypeError(f"{cls.__name__}.{decl.name}: no value kind for its type; "
-                            f"read it as a custom key")
+        if decl.kind is None:  # a type no kind names: the class's constructor judges it
+            if decl.name in table:
+                values[decl.name] = table[decl.name]
+            continue
         required = decl.default is _NO_DEFAULT if lenient else decl.required
         value = check.value(table, decl.name, where, decl.kind, required=required,
                             check=decl.rule)
