@@ -20,17 +20,17 @@ from typing import Any
 import numpy as np
 
 import exitcodes
+import runformat
+import runformat.schema as schema
 from inspection import __version__
 from inspection.errors import RunError
 from ocfn.io import sha256_file, write_bytes_atomic
-
-MANIFEST_FORMAT = "ocfn-run/1"
-STATUSES = ("running", "completed", "interrupted", "failed")
+from runformat import MANIFEST_FORMAT, STATUSES, step_files
 
 
 def utc_now() -> str:
     """The current UTC time as ``YYYY-mm-ddTHH:MM:SSZ``."""
-    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return datetime.now(UTC).strftime(schema.UTC_FORMAT)
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -44,36 +44,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 def atomic_write_json(path: Path, obj: Any) -> None:
     """Write ``obj`` as indented JSON (NaN written as ``null``), atomically."""
-    text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.bool_ | bool):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return None if not np.isfinite(obj) else float(obj)
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def encode_image(array: np.ndarray, ext: str) -> bytes:
-    """Encode an array losslessly (``.png`` for 8/16-bit frames, ``.tiff`` for float32)."""
-    import cv2
-
-    ok, buffer = cv2.imencode(ext, array)
-    if not ok:
-        raise RunError(f"cannot encode a {array.dtype} {array.shape} array as {ext}")
-    return buffer.tobytes()
+    atomic_write_bytes(path, runformat.json_bytes(obj))
 
 
 class RunLock:
@@ -91,7 +62,7 @@ class RunLock:
     @classmethod
     def acquire(cls, run_dir: str | Path) -> RunLock:
         """Lock ``run_dir``; raises :class:`RunError` naming the holder when it is taken."""
-        path = Path(run_dir) / "run.lock"
+        path = Path(run_dir) / schema.LOCK
         while True:
             try:
                 fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
@@ -135,20 +106,6 @@ class RunLock:
         self._fd = -1
 
 
-def step_files(entry: dict[str, Any]) -> list[str]:
-    """The run-folder files a journal entry names (frames, depth maps, summary, truth, masks)."""
-    files = [f for f in entry.get("frames") or [] if isinstance(f, str)]
-    for key in ("depth", "stereo_depth", "summary", "truth"):
-        if isinstance(entry.get(key), str):
-            files.append(entry[key])
-    for region in entry.get("regions") or []:
-        if isinstance(region, dict) and isinstance(region.get("mask"), str):
-            files.append(region["mask"])
-    return files
-
-
-
-
 class RunStore:
     """One run folder: create it, write into it atomically, journal the steps, resume it."""
 
@@ -171,7 +128,7 @@ class RunStore:
         ``lock_run``: take the folder's :class:`RunLock` right after creating it (``.lock``).
         """
         started = started or datetime.now(UTC)
-        stamp = started.strftime("%Y%m%dT%H%M%SZ")
+        stamp = started.strftime(schema.STAMP_FORMAT)
         out_dir = Path(out_dir)
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
@@ -205,29 +162,20 @@ class RunStore:
                   recipe_text: str, calibration: dict[str, Any], stage: dict[str, Any] | None,
                   camera: dict[str, Any], operator: str | None, started: datetime) -> RunStore:
         recipe_bytes = recipe_text.encode("utf-8")
-        atomic_write_bytes(root / "recipe.toml", recipe_bytes)
-        calib_text = (json.dumps(_jsonable(calibration), indent=2) + "\n").encode("utf-8")
-        atomic_write_bytes(root / "calibration.json", calib_text)
+        atomic_write_bytes(root / schema.RECIPE, recipe_bytes)
+        calib_text = runformat.json_bytes(calibration)
+        atomic_write_bytes(root / schema.CALIBRATION, calib_text)
         created = (calibration.get("metadata") or {}).get("created_utc")
-        manifest = {
-            "format": MANIFEST_FORMAT,
-            "run_id": run_id,
-            "software_version": __version__,
-            "recipe": {"name": name, "kind": kind, "file": "recipe.toml",
-                       "sha256": sha256_bytes(recipe_bytes)},
-            "calibration": {"file": "calibration.json", "sha256": sha256_bytes(calib_text),
-                            "created_utc": created},
-            "stage": stage,
-            "camera": camera,
-            "operator": operator,
-            "started_utc": started.strftime("%Y-%m-%dT%H:%M:%SZ"),
-            "ended_utc": None,
-            "status": "running",
-            "error": None,
-            "resumed_utc": [],
-            "steps": [],
-        }
-        for sub in ("frames", "depth"):
+        manifest = runformat.ManifestHeader(
+            run_id=run_id, software_version=__version__,
+            recipe=runformat.RecipeRef(name=name, kind=kind, file=schema.RECIPE,
+                                       sha256=sha256_bytes(recipe_bytes)),
+            calibration=runformat.CalibrationRef(file=schema.CALIBRATION,
+                                                 sha256=sha256_bytes(calib_text),
+                                                 created_utc=created),
+            stage=stage, camera=camera, operator=operator,
+            started_utc=started.strftime(schema.UTC_FORMAT)).to_dict()
+        for sub in schema.FOLDERS:
             (root / sub).mkdir()
         store = cls(root, manifest)
         store.lock = lock
@@ -238,7 +186,7 @@ class RunStore:
     def open(cls, run_dir: str | Path) -> RunStore:
         """Open an existing run folder (to resume it or to analyse it again)."""
         root = Path(run_dir)
-        path = root / "manifest.json"
+        path = root / schema.MANIFEST
         try:
             manifest = json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError as exc:
@@ -249,9 +197,9 @@ class RunStore:
             found = manifest.get("format") if isinstance(manifest, dict) else manifest
             raise RunError(f"{path}: format {found!r} is not {MANIFEST_FORMAT!r}")
         check_manifest(manifest, path)
-        recipe = root / "recipe.toml"
+        recipe = root / schema.RECIPE
         if not recipe.is_file():
-            raise RunError(f"{root}: recipe.toml is missing")
+            raise RunError(f"{root}: {schema.RECIPE} is missing")
         if sha256_bytes(recipe.read_bytes()) != manifest["recipe"]["sha256"]:
             raise RunError(f"{recipe}: changed since the run started (sha256 differs from "
                            f"manifest.json); a resumed run must use the exact recipe")
@@ -259,7 +207,7 @@ class RunStore:
 
     def save(self) -> None:
         """Write ``manifest.json`` atomically."""
-        atomic_write_json(self.root / "manifest.json", self.manifest)
+        atomic_write_json(self.root / schema.MANIFEST, self.manifest)
 
     @property
     def run_id(self) -> str:
@@ -340,8 +288,8 @@ class RunStore:
         if image.dtype not in (np.uint8, np.uint16):
             raise RunError(f"step {step} frame {frame}: raw frames must be uint8 or uint16, "
                            f"got {image.dtype}")
-        relative = f"frames/step{step:04d}_f{frame:02d}.png"
-        data = encode_image(image, ".png")
+        relative = schema.frame_file(step, frame)
+        data = runformat.encode_image(image, ".png", error=RunError)
         if bit_depth is not None:
             from ocfn.image import add_png_sbit
 
@@ -350,22 +298,22 @@ class RunStore:
 
     def write_float(self, relative: str, image: np.ndarray) -> str:
         """Save a float32 map as TIFF (NaN preserved); returns ``relative``."""
-        return self._write(relative, encode_image(np.asarray(image, dtype=np.float32), ".tiff"))
+        return self._write(relative, runformat.encode_image(np.asarray(image, dtype=np.float32),
+                                                            ".tiff", error=RunError))
 
     def write_mask(self, step: int, name: str, mask: np.ndarray) -> str:
-        relative = f"regions/step{step:04d}_{name}.png"
-        return self._write(relative, encode_image(np.where(mask, 255, 0).astype(np.uint8), ".png"))
+        return self._write(schema.mask_file(step, name), runformat.encode_image(
+            np.where(mask, 255, 0).astype(np.uint8), ".png", error=RunError))
 
     def write_json(self, relative: str, obj: Any) -> str:
-        text = json.dumps(_jsonable(obj), indent=2, allow_nan=False) + "\n"
-        return self._write(relative, text.encode("utf-8"))
+        return self._write(relative, runformat.json_bytes(obj))
 
     def write_results(self, table) -> list[str]:
         """Write ``results.csv`` (and ``results.parquet`` where pyarrow is installed)."""
         written = []
-        atomic_write_bytes(self.path("results.csv"),
+        atomic_write_bytes(self.path(schema.RESULTS_CSV),
                            table.to_csv(index=False, float_format="%.9g").encode("utf-8"))
-        written.append("results.csv")
+        written.append(schema.RESULTS_CSV)
         try:
             import pyarrow  # noqa: F401
         except ImportError:
@@ -374,30 +322,14 @@ class RunStore:
 
         buffer = io.BytesIO()
         table.to_parquet(buffer, index=False)
-        atomic_write_bytes(self.path("results.parquet"), buffer.getvalue())
-        written.append("results.parquet")
+        atomic_write_bytes(self.path(schema.RESULTS_PARQUET), buffer.getvalue())
+        written.append(schema.RESULTS_PARQUET)
         return written
 
 
 def check_manifest(manifest: dict[str, Any], path: Path) -> None:
     """Refuse a manifest whose journal (``steps``) was broken by hand, naming the entry."""
-    steps = manifest.get("steps")
-    if not isinstance(steps, list):
-        raise RunError(f"{path}: 'steps' must be a list of step entries, got "
-                       f"{type(steps).__name__}")
-    for k, entry in enumerate(steps):
-        if not isinstance(entry, dict):
-            raise RunError(f"{path}: steps[{k}] must be an object, got {type(entry).__name__}")
-        index = entry.get("index")
-        if isinstance(index, bool) or not isinstance(index, int) or index < 0:
-            raise RunError(f"{path}: steps[{k}] needs 'index', an integer >= 0, got "
-                           f"{index!r}")
-        for key in ("frames",):
-            if key in entry and not (isinstance(entry[key], list)
-                                     and all(isinstance(f, str) for f in entry[key])):
-                raise RunError(f"{path}: steps[{k}].{key} must be a list of file names")
-        if not isinstance(entry.get("regions", []), list):
-            raise RunError(f"{path}: steps[{k}].regions must be a list")
+    runformat.parse_steps(manifest, path, error=RunError)
     for key in ("recipe", "calibration"):
         if not isinstance(manifest.get(key), dict):
             raise RunError(f"{path}: '{key}' must be an object with 'file' and 'sha256'")
@@ -407,22 +339,12 @@ def check_manifest(manifest: dict[str, Any], path: Path) -> None:
 
 def read_float(path: str | Path) -> np.ndarray:
     """Read a float32 TIFF written by :meth:`RunStore.write_float`."""
-    import cv2
-
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise RunError(f"cannot read {path}")
-    return image.astype(np.float32, copy=False)
+    return runformat.read_float_tiff(path, error=RunError)
 
 
 def read_frame(path: str | Path) -> np.ndarray:
-    """Read a raw frame written by :meth:`RunStore.write_frame` (dtype preserved)."""
-    import cv2
-
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise RunError(f"cannot read {path}")
-    return image
+    """Read a raw frame written by :meth:`RunStore.write_frame` (dtype and channels kept)."""
+    return runformat.read_frame(path, error=RunError)
 
 
 __all__ = ["RunLock", "RunStore", "atomic_write_bytes", "atomic_write_json", "check_manifest",

@@ -204,7 +204,8 @@ def read_float_tiff(path: str | os.PathLike) -> np.ndarray:
     if data is None:
         raise FrameError(f"{p}: cannot decode the TIFF")
     if data.dtype != np.float32 or data.ndim != 2:
-        raise FrameError(f"{p}: expected a 1-channel float32 TIFF, got {data.dtype} {data.shape}")
+        raise FrameError(f"{p}: expected a single-channel float32 map, got shape {data.shape} "
+                         f"dtype {data.dtype}")
     return data
 
 

@@ -21,9 +21,9 @@ from typing import Any
 from reportlab.lib.units import mm
 from reportlab.platypus import KeepTogether, PageBreak, Spacer, Table
 
+import reports.budget as budgets
+import reports.figures as vector
 from ocfn.io import write_bytes_atomic
-from reports import budget as budgets
-from reports import figures as vector
 from reports.assets import Assets, build_assets
 from reports.errors import ReportError
 from reports.load import RunFolder, load_run

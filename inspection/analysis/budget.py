@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from inspection.analysis.stats import finite_or_none as _f
+from runformat import finite_or_none as _f
 
 K = 2.0
 #: encoder counts per mm of the Z8xx / Z9xx actuators (``stage.units``): one count is 28.94 nm

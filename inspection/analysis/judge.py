@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from inspection.analysis import budget as gum
-from inspection.analysis.stats import finite_or_none as _f
+import inspection.analysis.budget as gum
 from inspection.recipe import Criterion
+from runformat import finite_or_none as _f
 
 STATEMENT = (
     "Each result carries a budget (JCGM 100, GUM). A plane's depth: the spatially correlated "

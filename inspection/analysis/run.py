@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from inspection.analysis import budget as gum
+import inspection.analysis.budget as gum
 from inspection.analysis import judge, stats
 from inspection.recipe import CardSpec, Recipe, SweepSpec
 

@@ -15,6 +15,7 @@ import numpy as np
 from scipy import stats
 
 from inspection.recipe import Criterion
+from runformat import finite_or_none
 
 K_COVERAGE = 2.0
 ALPHA = 0.01
@@ -311,14 +312,6 @@ def card_values(rows: Sequence[dict[str, Any]]) -> dict[str, tuple[float | None,
         "max_flatness_um": worst("flatness_um"),
         "cards_found": (float(len(found)), None),
     }
-
-
-def finite_or_none(value: Any) -> float | None:
-    """``value`` as a float, or None when it is None, NaN or infinite (JSON has no NaN)."""
-    if value is None:
-        return None
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 _f = finite_or_none

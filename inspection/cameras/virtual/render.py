@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import map_coordinates
 
-from inspection.cameras.virtual import textures
+import inspection.cameras.virtual.textures as textures
 from inspection.cameras.virtual.scene import ObjectSpec, Scene, rotation_matrix
 from inspection.errors import CameraError
 

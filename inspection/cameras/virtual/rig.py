@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
+import inspection.cameras.virtual.optics as optics
 from inspection.cameras.base import CameraBase, Capture, GroundTruth, utc_timestamp
-from inspection.cameras.virtual import optics
 from inspection.cameras.virtual.geometry import RigGeometry, default_geometry
 from inspection.cameras.virtual.render import Rays, Surface, build_surfaces, cast
 from inspection.cameras.virtual.scene import Scene, load_scene
