@@ -9,18 +9,19 @@ entry is written; Ctrl-C (SIGINT), SIGTERM or a hardware error stops the stage, 
 
 from __future__ import annotations
 
-import inspect
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 import exitcodes
+import runformat
 from inspection.analysis.regions import fit_regions, grid_regions, shot_regions, target_box
+from inspection.analysis.truth import depth_against_truth, truth_comparison
 from inspection.errors import CameraError, RunError
 from inspection.plans import (
     Analyse,
@@ -35,6 +36,13 @@ from inspection.plans import (
 from inspection.recipe import CaptureSpec, Recipe, SweepSpec
 from inspection.store import RunLock, RunStore
 
+if TYPE_CHECKING:
+    from inspection.cameras.base import Camera
+    from inspection.cameras.base import Capture as Frame
+    from ocfn.calibration import Calibration
+    from ocfn.pipeline import PipelineOptions
+    from stage.api import Stage
+
 
 @dataclass
 class RunContext:
@@ -42,16 +50,17 @@ class RunContext:
 
     recipe: Recipe
     store: RunStore
-    camera: Any
-    calibration: Any
-    options: Any
-    stage: Any = None
+    camera: Camera
+    calibration: Calibration | None
+    options: PipelineOptions | None
+    stage: Stage | None = None
     verbose: bool = False
+    #: a tqdm progress bar (``update``, ``set_postfix_str``), or None
     progress: Any = None
     log: Callable[[str], None] = print
     #: ``(frame, calibration, options) -> DepthResult``; default ``ocfn.pipeline.run_pipeline``
     pipeline: Callable[..., Any] | None = None
-    captures: list[Any] = field(default_factory=list)
+    captures: list[Frame] = field(default_factory=list)
     frame_paths: list[str] = field(default_factory=list)
     position: dict[str, float | None] = field(default_factory=dict)
     entry: dict[str, Any] = field(default_factory=dict)
@@ -127,14 +136,13 @@ class Runner:
         first = results[0]
         store = ctx.store
         entry = ctx.entry
-        entry["depth"] = store.write_float(f"depth/step{step:04d}.tiff", first.depth)
-        entry["stereo_depth"] = store.write_float(f"depth/step{step:04d}_stereo.tiff",
-                                                  first.stereo_depth)
-        entry["summary"] = store.write_json(f"depth/step{step:04d}.json", first.summary())
+        entry["depth"] = store.write_float(runformat.depth_file(step), first.depth)
+        entry["stereo_depth"] = store.write_float(runformat.stereo_file(step), first.stereo_depth)
+        entry["summary"] = store.write_json(runformat.summary_file(step), first.summary())
         truth = getattr(ctx.captures[0], "truth", None)
         truth_depth = _truth_field(truth, "depth_mm")
         if truth_depth is not None:
-            entry["truth"] = store.write_float(f"truth/step{step:04d}.tiff", truth_depth)
+            entry["truth"] = store.write_float(runformat.truth_file(step), truth_depth)
         source = measure_source(ctx.recipe)
         maps = [r.stereo_depth if source == "stereo" else r.depth for r in results]
         protocol = ctx.recipe.protocol
@@ -226,10 +234,10 @@ def solve_calibration(ctx: RunContext) -> dict[str, Any]:
                                layout=Layout.from_calibration(ctx.calibration))
     except CameraError as exc:
         return {"rms_px": None, "error": str(exc), "frames_used": 0}
-    save_calibration(fit.calibration, ctx.store.path("calibrated.json"))
+    save_calibration(fit.calibration, ctx.store.path(runformat.CALIBRATED))
     ref, new = ctx.calibration, fit.calibration
     fx_ref, fx_new = float(ref.left.K[0][0]), float(new.left.K[0][0])
-    return {"file": "calibrated.json", "rms_px": fit.rms_px, "frames_used": len(fit.used),
+    return {"file": runformat.CALIBRATED, "rms_px": fit.rms_px, "frames_used": len(fit.used),
             "failed": fit.failed, "baseline_mm": float(new.baseline_mm),
             "reference_baseline_mm": float(ref.baseline_mm),
             "baseline_error_pct": 100.0 * (new.baseline_mm - ref.baseline_mm) / ref.baseline_mm,
@@ -237,70 +245,15 @@ def solve_calibration(ctx: RunContext) -> dict[str, Any]:
             "fx_error_pct": 100.0 * (fx_new - fx_ref) / fx_ref}
 
 
-def truth_comparison(result: Any, truth: np.ndarray, labels: np.ndarray | None,
-                     names: dict[int, str]) -> dict[str, Any]:
-    """Fused (OCFN) and stereo-only depth against the ground truth, whole view and by object."""
-    out: dict[str, Any] = {"fused": depth_against_truth(result.depth, truth),
-                           "stereo": depth_against_truth(result.stereo_depth, truth)}
-    if labels is not None and names:
-        out["by_object"] = {
-            name: {"fused": depth_against_truth(result.depth, truth, where=labels == label),
-                   "stereo": depth_against_truth(result.stereo_depth, truth,
-                                                 where=labels == label)}
-            for label, name in sorted(names.items())}
-    return out
-
-
-def depth_against_truth(depth: np.ndarray, truth: np.ndarray, *,
-                        where: np.ndarray | None = None) -> dict[str, float | None]:
-    """Coverage and error of a depth map against the virtual rig's ground truth.
-
-    ``coverage`` is the fraction of the pixels that see a surface (finite truth; inside
-    ``where`` if given) with a finite depth; ``rmse_mm``, ``mean_error_mm`` (bias),
-    ``median_abs_error_mm`` and ``within_1pct`` (share with |error| <= 1 % of the true depth)
-    are over those.
-    """
-    depth = np.asarray(depth, dtype=np.float64)
-    truth = np.asarray(truth, dtype=np.float64)
-    if depth.shape != truth.shape:
-        raise RunError(f"depth {depth.shape} and ground truth {truth.shape} differ in shape")
-    seen = np.isfinite(truth) if where is None else np.isfinite(truth) & where
-    both = seen & np.isfinite(depth)
-    n_seen = int(seen.sum())
-    if not both.any():
-        return {"coverage": 0.0 if n_seen else None, "rmse_mm": None, "mean_error_mm": None,
-                "median_abs_error_mm": None, "within_1pct": None, "n_px": 0}
-    error = depth[both] - truth[both]
-    return {"coverage": float(both.sum() / n_seen), "rmse_mm": float(np.sqrt(np.mean(error ** 2))),
-            "mean_error_mm": float(error.mean()),
-            "median_abs_error_mm": float(np.median(np.abs(error))),
-            "within_1pct": float(np.mean(np.abs(error) <= 0.01 * truth[both])),
-            "n_px": int(both.sum())}
-
-
 def measure_source(recipe: Recipe) -> str:
     """Which depth map the regions are fitted on: ``"fused"`` (default) or ``"stereo"``."""
     return getattr(recipe.protocol, "measure_on", "fused")
 
 
-def seeded_capture(camera: Any, seed: int, *, pose: int | None = None) -> Any:
-    """Capture with a per-step seed where the camera supports it (so a resume reproduces it).
-
-    A camera whose ``capture`` accepts ``seed`` (the virtual rig) gets it directly; one with a
-    ``reseed(seed)`` method is reseeded first; any other camera captures as it is.
-    """
-    kwargs: dict[str, Any] = {}
-    try:
-        parameters = inspect.signature(camera.capture).parameters
-    except (TypeError, ValueError):
-        parameters = {}
-    if "seed" in parameters:
-        kwargs["seed"] = seed
-    elif hasattr(camera, "reseed"):
-        camera.reseed(seed)
-    if pose is not None and "pose" in parameters:
-        kwargs["pose"] = pose
-    return camera.capture(**kwargs)
+def seeded_capture(camera: Camera, seed: int, *, pose: int | None = None) -> Frame:
+    """Capture with the plan's per-frame seed and pose (``Camera.capture``), so that a resumed
+    run reproduces its frames; a real camera ignores both."""
+    return camera.capture(seed=seed, pose=pose)
 
 
 def step_line(entry: dict[str, Any], *, total: int | None = None) -> str:

@@ -6,10 +6,8 @@ run can be reported again; it never drives hardware.
 
 from __future__ import annotations
 
-import errno
 import json
 import math
-import os
 import platform
 import shutil
 import tempfile
@@ -23,9 +21,7 @@ from reportlab.platypus import KeepTogether, PageBreak, Spacer, Table
 
 import reports.budget as budgets
 import reports.figures as vector
-from ocfn.io import write_bytes_atomic
 from reports.assets import Assets, build_assets
-from reports.errors import ReportError
 from reports.load import RunFolder, load_run
 from reports.pdf import (
     FRAME_W,
@@ -37,6 +33,7 @@ from reports.pdf import (
     verdict_table,
 )
 from reports.pdf import write_pdf as _write_pdf
+from reports.publish import check_target, move_in, place
 from reports.render3d import RenderOutcome, render_meshes
 
 TITLE = "OCFN Inspect acceptance report"
@@ -44,7 +41,7 @@ TITLE = "OCFN Inspect acceptance report"
 
 def resolve_operator(run: RunFolder, operator: str | None) -> str:
     """The operator: ``--operator``, else the manifest's, else the recipe's, else 'not recorded'."""
-    for candidate in (operator, run.manifest.get("operator"), run.recipe.get("operator"),
+    for candidate in (operator, run.info.operator, run.recipe.get("operator"),
                       (run.recipe.get("run") or {}).get("operator")
                       if isinstance(run.recipe.get("run"), dict) else None):
         if isinstance(candidate, str) and candidate.strip():
@@ -74,40 +71,36 @@ def _measured_text(criterion: dict) -> str:
 
 
 def _first_page(run: RunFolder, operator: str, outcome: RenderOutcome) -> list:
-    m = run.manifest
-    recipe = m.get("recipe") if isinstance(m.get("recipe"), dict) else {}
+    m, recipe, calib = run.info, run.info.recipe, run.info.calibration
     story: list = [paragraph(TITLE, "title"),
-                   paragraph(f"{recipe.get('name', run.run_id)} · {run.kind}", "body"),
+                   paragraph(f"{recipe.name or run.run_id} · {run.kind}", "body"),
                    Spacer(1, 3 * mm), verdict_table(run.verdict), Spacer(1, 4 * mm),
                    paragraph("Acceptance criteria", "h2")]
     rows: list[list[Any]] = [["criterion", "description", "measured ± U", "limit",
                               "margin", "status"]]
-    for c in run.analysis["criteria"]:
+    for c in run.judged.criteria:
         rows.append([c.get("name"), c.get("description") or "", _measured_text(c),
                      _limit_text(c), fmt(c.get("margin")), c.get("status")])
     widths = [28 * mm, 44 * mm, 42 * mm, 28 * mm, 18 * mm, 18 * mm]
     story.append(grid_table(rows, widths=widths, status_column=5))
     story += budgets.criteria_section(run.analysis)
-    stage = m.get("stage") if isinstance(m.get("stage"), dict) else {}
-    camera = m.get("camera") if isinstance(m.get("camera"), dict) else {}
-    calib = m.get("calibration") if isinstance(m.get("calibration"), dict) else {}
-    created = calib.get("created_utc") or ((run.calibration or {}).get("metadata") or {}).get(
+    stage = m.stage or {}
+    created = calib.created_utc or ((run.calibration or {}).get("metadata") or {}).get(
         "created_utc")
     info = [
         ["run id", run.run_id],
-        ["recipe", f"{recipe.get('name', '-')} (kind {recipe.get('kind', run.kind)}, "
-                   f"{recipe.get('file', 'recipe.toml')}, sha256 {recipe.get('sha256', '-')})"],
+        ["recipe", f"{recipe.name or '-'} (kind {recipe.kind or run.kind}, {recipe.file}, "
+                   f"sha256 {recipe.sha256 or '-'})"],
         ["operator", operator],
-        ["started / ended (UTC)", f"{m.get('started_utc', '-')} / {m.get('ended_utc', '-')}"],
-        ["run status", str(m.get("status", "-")) + (f" ({m['error']})" if m.get("error") else "")],
+        ["started / ended (UTC)", f"{m.started_utc or '-'} / {m.ended_utc or '-'}"],
+        ["run status", m.status + (f" ({m.error})" if m.error else "")],
         ["steps completed", str(len(run.steps))],
-        ["camera", ", ".join(f"{k} {v}" for k, v in camera.items()) or "-"],
+        ["camera", ", ".join(f"{k} {v}" for k, v in m.camera.items()) or "-"],
         ["stage", f"{stage.get('model', '-')}, serial {stage.get('serial', '-')}, firmware "
                   f"{stage.get('firmware', '-')}, actuator {stage.get('actuator', '-')}, "
                   f"url {stage.get('url', '-')}" if stage else "none (no stage in this run)"],
-        ["calibration", f"{calib.get('file', 'calibration.json')}, sha256 "
-                        f"{calib.get('sha256', '-')}, created {created or '-'}"],
-        ["software version", f"OCFN Inspect {m.get('software_version', '-')} (run); report "
+        ["calibration", f"{calib.file}, sha256 {calib.sha256 or '-'}, created {created or '-'}"],
+        ["software version", f"OCFN Inspect {m.software_version or '-'} (run); report "
                              f"built with {_version()}"],
         ["3D views", f"Open3D ray caster (CPU), {len(outcome.rendered)} views" if outcome.ok
                      else f"unavailable: {outcome.reason}; 2D maps shown instead"],
@@ -133,7 +126,7 @@ def _slope_text(fit: dict) -> str:
 
 
 def _sweep(run: RunFolder, figure_dir: Path) -> list:
-    response = run.analysis.get("step_response")
+    response = run.judged.step_response
     if not response:
         return []
     steps, fit = response["steps"], response.get("fit") or {}
@@ -178,7 +171,7 @@ def _whole(value: Any) -> str:
 
 
 def _cards(run: RunFolder, assets: Assets, figure_dir: Path) -> list:
-    cards = run.analysis.get("cards")
+    cards = run.judged.cards
     if not cards:
         return []
     rows: list[list[Any]] = [["card", "nominal (mm)", "measured ± U", "k", "error ± U",
@@ -314,7 +307,7 @@ def _truth_table(comparison: Any) -> list:
 
 
 def _appendix(run: RunFolder, assets: Assets, outcome: RenderOutcome) -> list:
-    statement = run.analysis.get("uncertainty_statement") or "No uncertainty statement recorded."
+    statement = run.judged.uncertainty_statement or "No uncertainty statement recorded."
     manifest = {k: v for k, v in run.manifest.items() if k != "steps"}
     environment = (f"Python {platform.python_version()}; " + ", ".join(
         f"{name} {_dist(name)}" for name in ("numpy", "open3d", "reportlab", "opencv-contrib-"
@@ -393,57 +386,15 @@ def build_report(run_dir: str | Path, *, operator: str | None = None,
         story += _sweep(run, staging / "figures")
         story += _cards(run, assets, staging / "figures")
         story += _deviation(assets, outcome)
-        story += _comparison(assets, outcome, run.analysis.get("truth_comparison"))
+        story += _comparison(assets, outcome, run.judged.truth_comparison)
         story += _appendix(run, assets, outcome)
         pdf = _write_pdf(staging / "report.pdf", story, run_id=run.run_id, title=TITLE)
         stale = [plane.view_png.name for plane in assets.planes if not plane.view_png.is_file()]
-        _move_in(staging, run.path, stale=stale)
-        _place(pdf, target)
+        move_in(staging, run.path, stale=stale)
+        place(pdf, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return target
-
-
-def check_target(target: Path, run_dir: Path) -> None:
-    """Refuse an ``--out`` that would overwrite anything but a PDF (a run folder's own files
-    above all: its manifest, frames, depth maps)."""
-    if target.is_dir():
-        raise ReportError(f"{target}: --out must be a file path, not a folder")
-    if not target.exists():
-        if not target.parent.is_dir():
-            raise ReportError(f"{target}: the folder {target.parent} does not exist")
-        return
-    with open(target, "rb") as f:
-        is_pdf = f.read(5) == b"%PDF-"
-    if not is_pdf:
-        inside = run_dir.resolve() in target.resolve().parents
-        what = "a file of the run folder" if inside else "an existing file that is not a PDF"
-        raise ReportError(f"{target}: --out would overwrite {what}; refusing (give a new file "
-                          f"name ending in .pdf)")
-
-
-def _move_in(staging: Path, run_dir: Path, *, stale: list[str]) -> None:
-    """Move the staged figures and clouds into the run folder, file by file (atomic renames)."""
-    for sub in ("figures", "clouds"):
-        source = staging / sub
-        if not source.is_dir():
-            continue
-        destination = run_dir / sub
-        destination.mkdir(exist_ok=True)
-        for item in sorted(source.iterdir()):
-            os.replace(item, destination / item.name)
-    for name in stale:  # a 3D view an earlier build left that this build could not render
-        (run_dir / "figures" / name).unlink(missing_ok=True)
-
-
-def _place(pdf: Path, target: Path) -> None:
-    """Rename the staged PDF onto ``target``; copy it atomically across file systems."""
-    try:
-        os.replace(pdf, target)
-    except OSError as exc:
-        if exc.errno != errno.EXDEV:
-            raise
-        write_bytes_atomic(target, pdf.read_bytes())
 
 
 __all__ = ["build_report", "resolve_operator"]

@@ -44,6 +44,7 @@ from runformat.schema import (
     mask_file,
     new_analysis,
     parse_steps,
+    require,
     step_files,
     stereo_file,
     summary_file,
@@ -56,5 +57,5 @@ __all__ = ["ANALYSIS", "ANALYSIS_FORMAT", "CALIBRATED", "CALIBRATION", "FOLDERS"
            "CalibrationRef", "FileRef", "ManifestHeader", "RecipeRef", "RunFolderError",
            "StepEntry", "depth_file", "encode_image", "finite_or_none", "frame_file",
            "json_bytes", "jsonable", "mask_file", "new_analysis", "parse_steps",
-           "read_float_tiff", "read_frame", "read_json", "read_mask", "step_files",
+           "read_float_tiff", "read_frame", "read_json", "read_mask", "require", "step_files",
            "stereo_file", "summary_file", "truth_file"]

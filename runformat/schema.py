@@ -240,10 +240,10 @@ class AnalysisHeader:
         """Check the keys a report relies on; a broken one raises ``error`` naming it."""
         if d.get("format") != ANALYSIS_FORMAT:
             raise error(f"{path}: 'format' must be {ANALYSIS_FORMAT!r}, got {d.get('format')!r}")
-        verdict = _require(d, "verdict", str, path, error)
+        verdict = require(d, "verdict", str, path, error)
         if verdict not in VERDICTS:
             raise error(f"{path}: 'verdict' must be one of {VERDICTS}, got {verdict!r}")
-        criteria = _require(d, "criteria", list, path, error)
+        criteria = require(d, "criteria", list, path, error)
         for k, criterion in enumerate(criteria):
             if not isinstance(criterion, dict):
                 raise error(f"{path}: criteria[{k}] must be an object")
@@ -280,7 +280,9 @@ def new_analysis(run_id: str | None, kind: str, **sections: Any) -> dict[str, An
             "criteria": [], **sections}
 
 
-def _require(data: dict[str, Any], key: str, types: type, path: Path, error: ErrorType) -> Any:
+def require(data: dict[str, Any], key: str, types: type, path: Path,
+            error: ErrorType = RunFolderError) -> Any:
+    """``data[key]``, which must be a ``types``; else ``error`` naming the file and the key."""
     if key not in data:
         raise error(f"{path}: missing key {key!r}")
     if not isinstance(data[key], types):
@@ -293,4 +295,4 @@ __all__ = ["ANALYSIS", "ANALYSIS_FORMAT", "CALIBRATED", "CALIBRATION", "FOLDERS"
            "STAMP_FORMAT", "STATUSES", "UTC_FORMAT", "VERDICTS", "AnalysisHeader",
            "CalibrationRef", "FileRef", "ManifestHeader", "RecipeRef", "StepEntry", "depth_file",
            "frame_file", "mask_file", "new_analysis", "parse_steps", "step_files", "stereo_file",
-           "summary_file", "truth_file"]
+           "require", "summary_file", "truth_file"]

@@ -11,10 +11,13 @@ from typing import Any
 import numpy as np
 
 import inspection.analysis.budget as gum
-from inspection.analysis import judge, stats
+import inspection.analysis.judge as judge
+import inspection.analysis.stats as stats
+import runformat
+from inspection.errors import RunError
 from inspection.recipe import CardSpec, Recipe, SweepSpec
+from runformat import ANALYSIS_FORMAT
 
-ANALYSIS_FORMAT = "ocfn-analysis/1"
 RESULT_COLUMNS = ["step", "region", "commanded_um", "stage_position_mm", "depth_mm",
                   "tilt_x_deg", "tilt_y_deg", "rms_um", "ptv_um", "n_px"]
 
@@ -61,13 +64,11 @@ def analyse(manifest: dict[str, Any], recipe: Recipe,
     planned = manifest.get("planned_steps")
     rule = getattr(recipe, "decision_rule", "guarded")
     cal = gum.calibration_uncertainty(calibration)
-    out: dict[str, Any] = {"format": ANALYSIS_FORMAT, "run_id": manifest["run_id"],
-                           "kind": recipe.kind, "verdict": "INCOMPLETE", "criteria": [],
-                           "uncertainty_statement": judge.STATEMENT,
-                           "decision_rule": {"name": rule, "statement": gum.RULES[rule]},
-                           "calibration_uncertainty": cal,
-                           "steps_completed": len(steps), "steps_planned": planned,
-                           "planes": []}
+    out = runformat.new_analysis(manifest["run_id"], recipe.kind,
+                                 uncertainty_statement=judge.STATEMENT,
+                                 decision_rule={"name": rule, "statement": gum.RULES[rule]},
+                                 calibration_uncertainty=cal, steps_completed=len(steps),
+                                 steps_planned=planned, planes=[])
     if not cal["declared"]:
         out.setdefault("warnings", []).append(gum.NOT_DECLARED)
     values: dict[str, tuple[float | None, float | None]] = {}
@@ -205,16 +206,14 @@ def _card_input(region: dict[str, Any]) -> dict[str, Any]:
 
 def write_analysis(store, recipe: Recipe) -> dict[str, Any]:
     """Write ``results.csv`` (+ Parquet) and ``analysis.json`` into the run folder."""
-    import json
-
     table = results_table(store.manifest)
     store.write_results(table)
     calibration = None
-    path = store.path("calibration.json")
+    path = store.path(runformat.CALIBRATION)
     if path.exists():
-        calibration = json.loads(path.read_text(encoding="utf-8"))
+        calibration = runformat.read_json(path, error=RunError)
     analysis = analyse(store.manifest, recipe, calibration)
-    store.write_json("analysis.json", analysis)
+    store.write_json(runformat.ANALYSIS, analysis)
     return analysis
 
 

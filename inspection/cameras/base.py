@@ -5,11 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from types import TracebackType
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 
 from inspection.errors import CameraError
+
+if TYPE_CHECKING:
+    from ocfn.calibration import Calibration
 
 
 @dataclass(frozen=True)
@@ -61,10 +64,25 @@ def utc_timestamp() -> str:
 
 @runtime_checkable
 class Camera(Protocol):
-    """A source of raw frames. Use it as a context manager: ``with open_camera(spec) as cam``."""
+    """A source of raw frames. Use it as a context manager: ``with open_camera(spec) as cam``.
 
-    def capture(self) -> Capture:
-        """Take one frame (or the average of the configured number of frames)."""
+    This is all the runner and ``ocfn run`` use of a camera (contracts §3): the virtual rig, the
+    folder camera and the OpenCV camera each satisfy it (``tests/inspection/test_cameras.py``).
+    """
+
+    @property
+    def calibration(self) -> Calibration | None:
+        """The calibration the camera knows of itself (the virtual rig's exact geometry), or
+        None when it must come from a file (a recipe's ``rig.calibration``)."""
+        ...
+
+    def capture(self, *, seed: int | None = None, pose: int | None = None) -> Capture:
+        """Take one frame (or the average of the configured number of frames).
+
+        ``seed`` draws the frame's noise from its own generator and ``pose`` shows that
+        calibration pose, so that a resumed run reproduces its frames; a real camera has
+        neither to choose and ignores both.
+        """
         ...
 
     def identity(self) -> dict[str, Any]:
@@ -88,6 +106,11 @@ class CameraBase:
         self._closed = False
         self.frame_count = 0
 
+    @property
+    def calibration(self) -> Calibration | None:
+        """None: a real camera's calibration is read from the recipe's calibration file."""
+        return None
+
     def _check_open(self) -> None:
         if self._closed:
             raise CameraError(f"{type(self).__name__} is closed")
@@ -95,8 +118,9 @@ class CameraBase:
     def close(self) -> None:
         self._closed = True
 
-    def __enter__(self):
+    def __enter__(self) -> Self:
         return self
 
-    def __exit__(self, exc_type, exc, tb) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
         self.close()

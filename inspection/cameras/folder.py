@@ -60,8 +60,12 @@ class FolderCamera(CameraBase):
     def __len__(self) -> int:
         return len(self.files)
 
-    def capture(self) -> Capture:
-        """Read the next frame; raises :class:`CameraError` once all have been replayed."""
+    def capture(self, *, seed: int | None = None, pose: int | None = None) -> Capture:
+        """Read the next frame; raises :class:`CameraError` once all have been replayed.
+
+        A replayed frame has no noise to seed and no pose to choose: ``seed`` and ``pose``
+        are ignored.
+        """
         from ocfn.errors import FrameError
         from ocfn.io import read_image
 

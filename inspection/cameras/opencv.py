@@ -96,8 +96,12 @@ class OpenCVCamera(CameraBase):
                 frame = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         return to_mono(frame, bit_depth=self.bit_depth)
 
-    def capture(self) -> Capture:
-        """Grab ``average`` frames and return their mean (rounded, in the frame's dtype)."""
+    def capture(self, *, seed: int | None = None, pose: int | None = None) -> Capture:
+        """Grab ``average`` frames and return their mean (rounded, in the frame's dtype).
+
+        A real sensor's noise cannot be seeded nor its scene posed: ``seed`` and ``pose`` are
+        ignored.
+        """
         import cv2
 
         self._check_open()

@@ -185,3 +185,34 @@ def test_every_camera_honours_the_protocol(kind, tmp_path, rng):
         assert (cap.truth is not None) == (kind == "virtual")
     with pytest.raises(CameraError, match="closed"):
         cam.capture()
+
+
+@pytest.mark.parametrize("kind", ["virtual", "folder", "opencv"])
+def test_every_camera_takes_what_the_runner_uses(kind, tmp_path, rng):
+    """The members the runner and ``ocfn run`` use beyond capture(): the calibration, and the
+    capture options ``seed`` and ``pose`` (a seeded frame is reproduced; a real camera ignores
+    both)."""
+    from inspection.runner import seeded_capture
+    from ocfn.calibration import Calibration
+
+    if kind == "virtual":
+        spec = {"type": "virtual", "scene": "calibration-board", "seed": 2}
+    elif kind == "folder":
+        _write_frames(tmp_path, ["a.png", "b.png", "c.png"], rng)
+        spec = {"type": "folder", "path": str(tmp_path)}
+    else:
+        spec = {"type": "opencv", "device": str(_video(tmp_path / "clip.avi"))}
+    with open_camera(spec) as cam:
+        assert isinstance(cam, Camera)
+        if kind == "virtual":
+            assert isinstance(cam.calibration, Calibration)
+        else:
+            assert cam.calibration is None
+        first = seeded_capture(cam, 11, pose=0)
+        again = cam.capture(seed=11, pose=0)
+        other = cam.capture(seed=12, pose=None)
+    assert first.frame.ndim == 2 and first.metadata["frame_count"] == 1
+    assert other.metadata["frame_count"] == 3
+    if kind == "virtual":  # the seed draws the noise, the pose the board's placement
+        assert np.array_equal(first.frame, again.frame)
+        assert not np.array_equal(first.frame, other.frame)

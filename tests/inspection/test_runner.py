@@ -80,7 +80,7 @@ class FakeCamera:
     def __init__(self, stage, interrupt_on: int | None = None) -> None:
         self.stage, self.count, self.interrupt_on = stage, 0, interrupt_on
 
-    def capture(self, seed: int = 0) -> FakeCapture:
+    def capture(self, seed: int = 0, pose: int | None = None) -> FakeCapture:
         self.count += 1
         if self.interrupt_on is not None and self.count == self.interrupt_on:
             raise KeyboardInterrupt
@@ -201,7 +201,7 @@ def test_hardware_error_marks_the_run_interrupted(tmp_path):
 
 def test_camera_error_is_a_hardware_error(tmp_path):
     class Broken(FakeCamera):
-        def capture(self, seed=0):
+        def capture(self, seed=0, pose=None):
             raise CameraError("no frame from the sensor")
 
     stage = FakeStage()
