@@ -85,7 +85,7 @@ def deviation_maps(run: RunFolder, cache: dict) -> tuple[list[tuple[dict, Deviat
     """Refit every plane of ``analysis.json["planes"]``; planes that cannot be fitted are named
     in the returned warnings instead of stopping the report."""
     out, warnings = [], []
-    for entry in run.analysis.get("planes") or []:
+    for entry in run.judged.planes:
         step, name = int(entry["step"]), str(entry["region"])
         depth = _depth_cached(run, cache, step)
         mask = run.read_mask(entry["mask"], depth.shape) if entry.get("mask") else None
@@ -205,7 +205,7 @@ def _comparison(run: RunFolder, cache: dict, step: int, figures: Path, scratch: 
 
 
 def _cards(run: RunFolder, cache: dict, step: int, figures: Path) -> Path | None:
-    cards = run.analysis.get("cards") or []
+    cards = run.judged.cards
     if not cards:
         return None
     depth = _depth_cached(run, cache, step)
