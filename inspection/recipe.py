@@ -36,8 +36,8 @@ from pathlib import Path
 from typing import Any
 
 from inspection.errors import RecipeError
+from runformat import KINDS  # the list of kinds is the run folder's (manifest and analysis)
 
-KINDS = ("stage_sweep", "card_depth", "single_shot", "calibration_capture")
 #: the protocol table each kind requires
 PROTOCOL_TABLE = {
     "stage_sweep": "sweep",
