@@ -107,6 +107,8 @@ class Runner:
 
     def move(self, message: Move) -> None:
         self._begin(message.step)
+        if self.ctx.stage is None:
+            raise RunError(f"step {message.step}: a Move needs a stage; the recipe has none")
         measured = self.ctx.stage.move_absolute(message.position_mm)
         self.ctx.position = {"commanded_mm": message.position_mm, "measured_mm": float(measured)}
 
@@ -117,18 +119,16 @@ class Runner:
         if self.ctx.current_step != message.step:  # a step without a move starts here
             self._begin(message.step)
         captured = seeded_capture(self.ctx.camera, message.seed, pose=message.pose)
-        path = self.ctx.store.write_frame(message.step, message.frame, captured.frame,
+        path = self.ctx.store.write_frame(_step(message), message.frame, captured.frame,
                                           bit_depth=_declared_bits(captured))
         self.ctx.captures.append(captured)
         self.ctx.frame_paths.append(path)
 
     def analyse(self, message: Analyse) -> None:
-        ctx, step = self.ctx, message.step
+        ctx, step = self.ctx, _step(message)
         if not ctx.captures:
             raise RunError(f"step {step}: nothing captured before Analyse")
-        pipeline = ctx.pipeline
-        if pipeline is None:
-            from ocfn.pipeline import run_pipeline as pipeline
+        pipeline = ctx.pipeline or _default_pipeline()
         start = time.perf_counter()
         results = [pipeline(c.frame, ctx.calibration, _options_for(ctx.options, c))
                    for c in ctx.captures]
@@ -154,6 +154,7 @@ class Runner:
             regions = grid_regions(box, protocol.regions)
             robust, trim = protocol.regions.robust, protocol.regions.trim_sigma
         else:  # planes are found on the dense fused depth, whatever they are measured on
+            assert not isinstance(protocol, CaptureSpec), "a calibration capture has no Analyse"
             regions = shot_regions(first.depth, protocol, P1=first.P1, truth=truth)
             robust, trim = protocol.robust, protocol.trim_sigma
         rows = fit_regions(maps, regions, P1=first.P1, robust=robust, trim_sigma=trim,
@@ -201,8 +202,14 @@ class Runner:
     def summarise(self, message: Summarise) -> None:
         from inspection.analysis.run import write_analysis
 
-        if isinstance(self.ctx.recipe.protocol, CaptureSpec):
-            self.ctx.store.manifest["calibration_fit"] = solve_calibration(self.ctx)
+        spec, calibration = self.ctx.recipe.protocol, self.ctx.calibration
+        if isinstance(spec, CaptureSpec):
+            from inspection.analysis.calibration_fit import solve_calibration
+
+            if calibration is None:
+                raise RunError("a calibration capture needs the calibration the run started with")
+            self.ctx.store.manifest["calibration_fit"] = solve_calibration(self.ctx.store, spec,
+                                                                           calibration)
             self.ctx.store.save()
         write_analysis(self.ctx.store, self.ctx.recipe)
 
@@ -213,36 +220,6 @@ class Runner:
         self.ctx.step_started = time.perf_counter()
         if self.ctx.progress is not None and step is not None:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
-
-
-def solve_calibration(ctx: RunContext) -> dict[str, Any]:
-    """Calibrate from the run's board frames (``inspection.calibrate``) into ``calibrated.json``.
-
-    Returns the fit's summary for the manifest: RMS reprojection error, frames used and failed,
-    and the baseline and fx found beside those of the calibration the run started with.
-    """
-    from inspection.calibrate import Layout, calibrate_stereo
-    from inspection.errors import CameraError
-    from inspection.store import read_frame
-    from ocfn.calibration import save_calibration
-
-    spec = ctx.recipe.protocol
-    frames = [(path, read_frame(ctx.store.path(path)))
-              for entry in ctx.store.manifest["steps"] for path in entry.get("frames", [])]
-    try:
-        fit = calibrate_stereo(frames, board=spec.board, square_mm=spec.square_mm,
-                               layout=Layout.from_calibration(ctx.calibration))
-    except CameraError as exc:
-        return {"rms_px": None, "error": str(exc), "frames_used": 0}
-    save_calibration(fit.calibration, ctx.store.path(runformat.CALIBRATED))
-    ref, new = ctx.calibration, fit.calibration
-    fx_ref, fx_new = float(ref.left.K[0][0]), float(new.left.K[0][0])
-    return {"file": runformat.CALIBRATED, "rms_px": fit.rms_px, "frames_used": len(fit.used),
-            "failed": fit.failed, "baseline_mm": float(new.baseline_mm),
-            "reference_baseline_mm": float(ref.baseline_mm),
-            "baseline_error_pct": 100.0 * (new.baseline_mm - ref.baseline_mm) / ref.baseline_mm,
-            "fx_px": fx_new, "reference_fx_px": fx_ref,
-            "fx_error_pct": 100.0 * (fx_new - fx_ref) / fx_ref}
 
 
 def measure_source(recipe: Recipe) -> str:
@@ -268,6 +245,20 @@ def step_line(entry: dict[str, Any], *, total: int | None = None) -> str:
                      f"{len(depths)} regions")
     parts.append(f"{entry.get('elapsed_s', 0):.1f} s")
     return ": ".join(parts[:1]) + ": " + ", ".join(parts[1:])
+
+
+def _default_pipeline() -> Callable[..., Any]:
+    """:func:`ocfn.pipeline.run_pipeline`, imported when first needed."""
+    from ocfn.pipeline import run_pipeline
+
+    return run_pipeline
+
+
+def _step(message: Message) -> int:
+    """The step of a message that belongs to one (Move, Capture, Analyse, Checkpoint)."""
+    if message.step is None:
+        raise RunError(f"plan message {message!r} belongs to no step")
+    return message.step
 
 
 def _truth_field(truth: Any, name: str) -> Any:
