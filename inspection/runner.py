@@ -9,19 +9,20 @@ entry is written; Ctrl-C (SIGINT), SIGTERM or a hardware error stops the stage, 
 
 from __future__ import annotations
 
-import inspect
 import logging
 import signal
 import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 import exitcodes
+import runformat
 from inspection.analysis.regions import fit_regions, grid_regions, shot_regions, target_box
+from inspection.analysis.truth import depth_against_truth, truth_comparison
 from inspection.errors import CameraError, RunError
 from inspection.plans import (
     Analyse,
@@ -39,6 +40,13 @@ from stage.connection import LinkStats
 
 log = logging.getLogger(__name__)
 
+if TYPE_CHECKING:
+    from inspection.cameras.base import Camera
+    from inspection.cameras.base import Capture as Frame
+    from ocfn.calibration import Calibration
+    from ocfn.pipeline import PipelineOptions
+    from stage.api import Stage
+
 
 @dataclass
 class RunContext:
@@ -46,16 +54,17 @@ class RunContext:
 
     recipe: Recipe
     store: RunStore
-    camera: Any
-    calibration: Any
-    options: Any
-    stage: Any = None
+    camera: Camera
+    calibration: Calibration | None
+    options: PipelineOptions | None
+    stage: Stage | None = None
     verbose: bool = False
+    #: a tqdm progress bar (``update``, ``set_postfix_str``), or None
     progress: Any = None
     log: Callable[[str], None] = print
     #: ``(frame, calibration, options) -> DepthResult``; default ``ocfn.pipeline.run_pipeline``
     pipeline: Callable[..., Any] | None = None
-    captures: list[Any] = field(default_factory=list)
+    captures: list[Frame] = field(default_factory=list)
     frame_paths: list[str] = field(default_factory=list)
     position: dict[str, float | None] = field(default_factory=dict)
     entry: dict[str, Any] = field(default_factory=dict)
@@ -103,6 +112,8 @@ class Runner:
 
     def move(self, message: Move) -> None:
         self._begin(message.step)
+        if self.ctx.stage is None:
+            raise RunError(f"step {message.step}: a Move needs a stage; the recipe has none")
         measured = self.ctx.stage.move_absolute(message.position_mm)
         self.ctx.position = {"commanded_mm": message.position_mm, "measured_mm": float(measured)}
 
@@ -113,18 +124,16 @@ class Runner:
         if self.ctx.current_step != message.step:  # a step without a move starts here
             self._begin(message.step)
         captured = seeded_capture(self.ctx.camera, message.seed, pose=message.pose)
-        path = self.ctx.store.write_frame(message.step, message.frame, captured.frame,
+        path = self.ctx.store.write_frame(_step(message), message.frame, captured.frame,
                                           bit_depth=_declared_bits(captured))
         self.ctx.captures.append(captured)
         self.ctx.frame_paths.append(path)
 
     def analyse(self, message: Analyse) -> None:
-        ctx, step = self.ctx, message.step
+        ctx, step = self.ctx, _step(message)
         if not ctx.captures:
             raise RunError(f"step {step}: nothing captured before Analyse")
-        pipeline = ctx.pipeline
-        if pipeline is None:
-            from ocfn.pipeline import run_pipeline as pipeline
+        pipeline = ctx.pipeline or _default_pipeline()
         start = time.perf_counter()
         results = [pipeline(c.frame, ctx.calibration, _options_for(ctx.options, c))
                    for c in ctx.captures]
@@ -132,14 +141,13 @@ class Runner:
         first = results[0]
         store = ctx.store
         entry = ctx.entry
-        entry["depth"] = store.write_float(f"depth/step{step:04d}.tiff", first.depth)
-        entry["stereo_depth"] = store.write_float(f"depth/step{step:04d}_stereo.tiff",
-                                                  first.stereo_depth)
-        entry["summary"] = store.write_json(f"depth/step{step:04d}.json", first.summary())
+        entry["depth"] = store.write_float(runformat.depth_file(step), first.depth)
+        entry["stereo_depth"] = store.write_float(runformat.stereo_file(step), first.stereo_depth)
+        entry["summary"] = store.write_json(runformat.summary_file(step), first.summary())
         truth = getattr(ctx.captures[0], "truth", None)
         truth_depth = _truth_field(truth, "depth_mm")
         if truth_depth is not None:
-            entry["truth"] = store.write_float(f"truth/step{step:04d}.tiff", truth_depth)
+            entry["truth"] = store.write_float(runformat.truth_file(step), truth_depth)
         source = measure_source(ctx.recipe)
         maps = [r.stereo_depth if source == "stereo" else r.depth for r in results]
         protocol = ctx.recipe.protocol
@@ -151,6 +159,7 @@ class Runner:
             regions = grid_regions(box, protocol.regions)
             robust, trim = protocol.regions.robust, protocol.regions.trim_sigma
         else:  # planes are found on the dense fused depth, whatever they are measured on
+            assert not isinstance(protocol, CaptureSpec), "a calibration capture has no Analyse"
             regions = shot_regions(first.depth, protocol, P1=first.P1, truth=truth)
             robust, trim = protocol.robust, protocol.trim_sigma
         rows = fit_regions(maps, regions, P1=first.P1, robust=robust, trim_sigma=trim,
@@ -204,8 +213,14 @@ class Runner:
     def summarise(self, message: Summarise) -> None:
         from inspection.analysis.run import write_analysis
 
-        if isinstance(self.ctx.recipe.protocol, CaptureSpec):
-            self.ctx.store.manifest["calibration_fit"] = solve_calibration(self.ctx)
+        spec, calibration = self.ctx.recipe.protocol, self.ctx.calibration
+        if isinstance(spec, CaptureSpec):
+            from inspection.analysis.calibration_fit import solve_calibration
+
+            if calibration is None:
+                raise RunError("a calibration capture needs the calibration the run started with")
+            self.ctx.store.manifest["calibration_fit"] = solve_calibration(self.ctx.store, spec,
+                                                                           calibration)
             self.ctx.store.save()
         write_analysis(self.ctx.store, self.ctx.recipe)
 
@@ -220,100 +235,15 @@ class Runner:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
 
 
-def solve_calibration(ctx: RunContext) -> dict[str, Any]:
-    """Calibrate from the run's board frames (``inspection.calibrate``) into ``calibrated.json``.
-
-    Returns the fit's summary for the manifest: RMS reprojection error, frames used and failed,
-    and the baseline and fx found beside those of the calibration the run started with.
-    """
-    from inspection.calibrate import Layout, calibrate_stereo
-    from inspection.errors import CameraError
-    from inspection.store import read_frame
-    from ocfn.calibration import save_calibration
-
-    spec = ctx.recipe.protocol
-    frames = [(path, read_frame(ctx.store.path(path)))
-              for entry in ctx.store.manifest["steps"] for path in entry.get("frames", [])]
-    try:
-        fit = calibrate_stereo(frames, board=spec.board, square_mm=spec.square_mm,
-                               layout=Layout.from_calibration(ctx.calibration))
-    except CameraError as exc:
-        return {"rms_px": None, "error": str(exc), "frames_used": 0}
-    save_calibration(fit.calibration, ctx.store.path("calibrated.json"))
-    ref, new = ctx.calibration, fit.calibration
-    fx_ref, fx_new = float(ref.left.K[0][0]), float(new.left.K[0][0])
-    return {"file": "calibrated.json", "rms_px": fit.rms_px, "frames_used": len(fit.used),
-            "failed": fit.failed, "baseline_mm": float(new.baseline_mm),
-            "reference_baseline_mm": float(ref.baseline_mm),
-            "baseline_error_pct": 100.0 * (new.baseline_mm - ref.baseline_mm) / ref.baseline_mm,
-            "fx_px": fx_new, "reference_fx_px": fx_ref,
-            "fx_error_pct": 100.0 * (fx_new - fx_ref) / fx_ref}
-
-
-def truth_comparison(result: Any, truth: np.ndarray, labels: np.ndarray | None,
-                     names: dict[int, str]) -> dict[str, Any]:
-    """Fused (OCFN) and stereo-only depth against the ground truth, whole view and by object."""
-    out: dict[str, Any] = {"fused": depth_against_truth(result.depth, truth),
-                           "stereo": depth_against_truth(result.stereo_depth, truth)}
-    if labels is not None and names:
-        out["by_object"] = {
-            name: {"fused": depth_against_truth(result.depth, truth, where=labels == label),
-                   "stereo": depth_against_truth(result.stereo_depth, truth,
-                                                 where=labels == label)}
-            for label, name in sorted(names.items())}
-    return out
-
-
-def depth_against_truth(depth: np.ndarray, truth: np.ndarray, *,
-                        where: np.ndarray | None = None) -> dict[str, float | None]:
-    """Coverage and error of a depth map against the virtual rig's ground truth.
-
-    ``coverage`` is the fraction of the pixels that see a surface (finite truth; inside
-    ``where`` if given) with a finite depth; ``rmse_mm``, ``mean_error_mm`` (bias),
-    ``median_abs_error_mm`` and ``within_1pct`` (share with |error| <= 1 % of the true depth)
-    are over those.
-    """
-    depth = np.asarray(depth, dtype=np.float64)
-    truth = np.asarray(truth, dtype=np.float64)
-    if depth.shape != truth.shape:
-        raise RunError(f"depth {depth.shape} and ground truth {truth.shape} differ in shape")
-    seen = np.isfinite(truth) if where is None else np.isfinite(truth) & where
-    both = seen & np.isfinite(depth)
-    n_seen = int(seen.sum())
-    if not both.any():
-        return {"coverage": 0.0 if n_seen else None, "rmse_mm": None, "mean_error_mm": None,
-                "median_abs_error_mm": None, "within_1pct": None, "n_px": 0}
-    error = depth[both] - truth[both]
-    return {"coverage": float(both.sum() / n_seen), "rmse_mm": float(np.sqrt(np.mean(error ** 2))),
-            "mean_error_mm": float(error.mean()),
-            "median_abs_error_mm": float(np.median(np.abs(error))),
-            "within_1pct": float(np.mean(np.abs(error) <= 0.01 * truth[both])),
-            "n_px": int(both.sum())}
-
-
 def measure_source(recipe: Recipe) -> str:
     """Which depth map the regions are fitted on: ``"fused"`` (default) or ``"stereo"``."""
     return getattr(recipe.protocol, "measure_on", "fused")
 
 
-def seeded_capture(camera: Any, seed: int, *, pose: int | None = None) -> Any:
-    """Capture with a per-step seed where the camera supports it (so a resume reproduces it).
-
-    A camera whose ``capture`` accepts ``seed`` (the virtual rig) gets it directly; one with a
-    ``reseed(seed)`` method is reseeded first; any other camera captures as it is.
-    """
-    kwargs: dict[str, Any] = {}
-    try:
-        parameters = inspect.signature(camera.capture).parameters
-    except (TypeError, ValueError):
-        parameters = {}
-    if "seed" in parameters:
-        kwargs["seed"] = seed
-    elif hasattr(camera, "reseed"):
-        camera.reseed(seed)
-    if pose is not None and "pose" in parameters:
-        kwargs["pose"] = pose
-    return camera.capture(**kwargs)
+def seeded_capture(camera: Camera, seed: int, *, pose: int | None = None) -> Frame:
+    """Capture with the plan's per-frame seed and pose (``Camera.capture``), so that a resumed
+    run reproduces its frames; a real camera ignores both."""
+    return camera.capture(seed=seed, pose=pose)
 
 
 def step_line(entry: dict[str, Any], *, total: int | None = None) -> str:
@@ -334,6 +264,20 @@ def _link_stats(stage: Any) -> LinkStats | None:
     """The counters of the stage's link, or None for a stage that keeps none."""
     stats = getattr(stage, "link_stats", None)
     return stats if isinstance(stats, LinkStats) else None
+
+
+def _default_pipeline() -> Callable[..., Any]:
+    """:func:`ocfn.pipeline.run_pipeline`, imported when first needed."""
+    from ocfn.pipeline import run_pipeline
+
+    return run_pipeline
+
+
+def _step(message: Message) -> int:
+    """The step of a message that belongs to one (Move, Capture, Analyse, Checkpoint)."""
+    if message.step is None:
+        raise RunError(f"plan message {message!r} belongs to no step")
+    return message.step
 
 
 def _truth_field(truth: Any, name: str) -> Any:

@@ -11,11 +11,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from inspection.recipe.fields import rule
+from runformat import KINDS  # the list of kinds is the run folder's (manifest and analysis)
 
 if TYPE_CHECKING:
     from ocfn.pipeline import PipelineOptions
 
-KINDS = ("stage_sweep", "card_depth", "single_shot", "calibration_capture")
 #: the protocol table each kind requires
 PROTOCOL_TABLE = {
     "stage_sweep": "sweep",

@@ -59,7 +59,7 @@ class FakeCamera:
     def __init__(self, stage, interrupt_on: int | None = None) -> None:
         self.stage, self.count, self.interrupt_on = stage, 0, interrupt_on
 
-    def capture(self, seed: int = 0) -> FakeCapture:
+    def capture(self, seed: int = 0, pose: int | None = None) -> FakeCapture:
         self.count += 1
         if self.interrupt_on is not None and self.count == self.interrupt_on:
             raise KeyboardInterrupt

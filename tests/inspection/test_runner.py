@@ -89,7 +89,7 @@ def test_hardware_error_marks_the_run_interrupted(tmp_path):
 
 def test_camera_error_is_a_hardware_error(tmp_path):
     class Broken(FakeCamera):
-        def capture(self, seed=0):
+        def capture(self, seed=0, pose=None):
             raise CameraError("no frame from the sensor")
 
     stage = FakeStage()
