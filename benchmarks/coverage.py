@@ -9,16 +9,17 @@ value with the rig's ground truth: E_n = |measured − true| / U, and U / |error
 
 Results: each card's depth (truth: the rendered card's plane fitted the same way), each step's
 displacement and each sweep's slope (truth: the rendered travel), each single-shot plane's
-depth (truth: the rendered plane on the measured plane's centre ray).
-Planes the fused map found where stereo has no match (the prior alone) are counted apart: their
-budget says its U leaves out the prior's error (they are misses in the "all" row).
+depth (truth: the least-squares plane of the rendered surface over the very pixels the
+measured plane used, on the measured plane's centre ray: the same measurand).
+Planes the fused map found where stereo has no match (the prior alone) are not reported as
+measured (the analysis abstains: no stereo, no measurement); they are counted apart and are
+misses in the "all" row (no answer = wrong); the row "all, abstentions left out" stands beside.
 The stage is declared to the budget by its specification; the rig renders at the stage's
 reported position, so its truth holds no stage error: for slopes the table also gives E_n with
 the camera's part of U alone (the stage components left out).
 
-The sheet of the bundled scene lies 0.2 mm in front of its board, so a plane over both has no
-single true depth (the truth is the whole region's surface, the stereo sees mostly the
-textured board); two extra runs put the sheet flush with the board and are tabled apart.
+The sheet of the bundled scene lies 0.2 mm in front of its board, so a plane over both spans two
+surfaces; two extra runs put the sheet flush with the board and are tabled apart.
 
     nice .venv/bin/python benchmarks/coverage.py [--quick] [--keep DIR] [--card-frames 1]
         [--only cards|sweep|sheet] [--json FILE]
@@ -148,7 +149,7 @@ def results(kind: str, label: str, analysis: dict) -> list[dict]:
             truth = plane.get("truth_at_centre_mm")
             if truth is not None and budget:
                 alone = any("without stereo support" in w for w in budget.get("warnings", []))
-                kind = "plane depth, no stereo (U incomplete)" if alone else "plane depth"
+                kind = "plane depth, no stereo (abstained)" if alone else "plane depth"
                 if "flush" in label and not alone:
                     kind = "plane depth, sheet flush with the board"
                 rows.append({"type": kind, "run": label, "item": plane["region"],
@@ -162,16 +163,20 @@ def _en(row: dict, key: str = "U") -> float:
 
 
 def table(rows: list[dict], key: str = "U") -> list[str]:
-    out = ["| result | n | no U stated | fraction |E_n| ≤ 1 | median U/|error| | median |error| "
-           "| median U |", "|---|---:|---:|---:|---:|---:|---:|"]
+    out = ["| result | n | no U stated | fraction |E_n| ≤ 1 | median U/|error| (U stated) "
+           "| median |error| | median U |", "|---|---:|---:|---:|---:|---:|---:|"]
     kinds = sorted({r["type"] for r in rows})
-    for kind in [*kinds, "all"]:
-        sel = [r for r in rows if (kind == "all" or r["type"] == kind) and key in r]
+    answered = "all, abstentions left out"
+    for kind in [*kinds, "all", answered]:
+        sel = [r for r in rows if (kind in ("all", answered) or r["type"] == kind) and key in r
+               and not (kind == answered and "abstained" in r["type"])]
         if not sel:
             continue
         en = np.array([_en(r, key) for r in sel])  # no U stated: a miss
-        ratio = np.array([r[key] / max(abs(r["error"]), 1e-12) for r in sel])
-        unit = sel[0]["unit"] if kind != "all" else ""
+        # over the results that state a U (an abstention's ratio would pull the median down)
+        ratio = np.array([r[key] / max(abs(r["error"]), 1e-12) for r in sel if r[key]]
+                         or [np.nan])
+        unit = sel[0]["unit"] if kind not in ("all", answered) else ""
         err = np.median([abs(r["error"]) for r in sel])
         u = np.median([r[key] for r in sel])
         missing = sum(1 for r in sel if not r[key])

@@ -48,13 +48,19 @@ def depth_budget(region: dict[str, Any], cal: dict[str, Any], *,
                          "not in U (the common-mode noise of a region shows only across frames; "
                          "capture 3 or more)"]
     b = gum.combine(quantity, depth, "mm", comps + cal_comps, warnings_=warns)
+    b["measured"] = True
     if any(c["name"].startswith("measurement method") and c["u"] is None for c in comps):
-        # the fused depth rests on the monocular prior alone: no U can be stated
+        # the fused depth rests on the monocular prior alone: no measurement, no U; abstain
         b["warnings"].append("fused depth without stereo support in this region: the monocular "
-                             "prior's error cannot be evaluated, no U is stated")
-        b.update({"U": None, "u_c_partial": b["u_c"], "u_c": None,
-                  "text": gum.format_measurement(depth, None, "mm") + " (U not evaluable)"})
+                             "prior's error cannot be evaluated, no U is stated and the depth "
+                             "is not reported as measured")
+        b.update({"U": None, "u_c_partial": b["u_c"], "u_c": None, "measured": False,
+                  "text": ABSTAIN_TEXT.format(gum.format_measurement(depth, None, "mm"))})
     return b
+
+
+#: the text of a depth the run abstains from: the fused map there is the prior alone
+ABSTAIN_TEXT = "not measured (no stereo support; the prior alone reads {})"
 
 
 def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> list[dict]:
@@ -94,6 +100,9 @@ def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> li
             "trimming of outliers", scale * trim / math.sqrt(3.0), unit=unit, kind="B",
             note=f"centre depth moves {trim:.3g} µm with the trimming threshold ×0.75 / ×1.5; "
                  f"rectangular"))
+    if region.get("edge_sensitivity_um") is not None:
+        comps.append(_edge_component(region, frames=max(len(frames), 1), unit=unit,
+                                     scale=scale))
     if "stereo_share" in region:  # measured on the fused depth: the method's own component
         comps.append(_method_component(region, unit=unit, scale=scale))
     if s_um is not None:
@@ -106,6 +115,31 @@ def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> li
                                    note="one frame: not evaluated (the per-pixel noise "
                                         "includes that frame's noise)"))
     return comps
+
+
+def _edge_component(region: dict[str, Any], *, frames: int, unit: str,
+                    scale: float) -> dict[str, Any]:
+    """The edge pixels' pull on the depth beyond what the noise explains, rectangular.
+
+    ``edge_sensitivity_um`` is Δ, how far the depth moves without the pixels within the
+    matching reach of the outline (the plane's tilt kept; ``regions._edge_sensitivity``),
+    averaged over the F frames. The noise alone gives Δ a spread
+    ``s_Δ = u₁·√((1/kept − 1)/F)`` (``u₁ = σ/√n_eff``, one frame); the excess
+    ``√max(Δ² − s_Δ², 0)`` is the half-width of a rectangular distribution (``/√3``).
+    """
+    delta = float(region["edge_sensitivity_um"])
+    kept = float(region.get("edge_kept") or 1.0)
+    noise, n_eff = region.get("noise_um"), region.get("n_eff")
+    u1 = noise / math.sqrt(n_eff) if noise is not None and n_eff else 0.0
+    s_delta = u1 * math.sqrt(max(1.0 / max(kept, 1e-6) - 1.0, 0.0) / frames)
+    excess = math.sqrt(max(delta * delta - s_delta * s_delta, 0.0))
+    return gum.component(
+        "edge pixels (outline within the matching reach)", scale * excess / math.sqrt(3.0),
+        unit=unit, kind="B",
+        note=f"the depth moves Δ = {delta:+.3g} µm without the pixels within "
+             f"{region.get('edge_erode_px', '-')} px of the outline ({100 * kept:.0f} % kept, "
+             f"tilt kept, mean of {frames} frame(s)); {s_delta:.3g} µm of it expected from "
+             f"the noise; the excess rectangular")
 
 
 #: the least share of a region's pixels with a stereo depth for the fused-vs-stereo comparison
@@ -149,7 +183,8 @@ def judge_cards(cards: list[dict[str, Any]], regions: list[dict[str, Any]],
         card["error_text"] = gum.format_measurement(card["error_mm"], b["U"], "mm")
         card["error_pct_text"] = gum.format_measurement(card["error_pct"], card["u_pct"], "%")
         margin = card["tolerance_pct"] - abs(card["error_pct"])
-        card["status"] = gum.decide(margin, card["u_pct"], rule)
+        card["status"] = (gum.decide(margin, card["u_pct"], rule) if b["measured"]
+                          else gum.NOT_MEASURABLE)
         for key in ("noise_um", "n_eff"):
             card[key] = region.get(key)
 
@@ -165,7 +200,8 @@ def noise_ptv_um(noise_um: float | None, n_eff: float | None) -> float | None:
 def plane_entry(region: dict[str, Any], cal: dict[str, Any]) -> dict[str, Any]:
     """Budget, per-pixel noise and the noise's own peak-to-valley of a plane (for ``planes``)."""
     b = depth_budget(region, cal)
-    return {"budget": b, "depth_text": b["text"], "noise_um": region.get("noise_um"),
+    return {"budget": b, "depth_text": b["text"], "measured": b["measured"],
+            "noise_um": region.get("noise_um"),
             "n_eff": region.get("n_eff"),
             "noise_ptv_um": noise_ptv_um(region.get("noise_um"), region.get("n_eff"))}
 

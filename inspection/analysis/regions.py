@@ -191,6 +191,8 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
         if good and trim_sigma > 0:
             row["trim_sensitivity_um"] = _trim_sensitivity(maps, fits, where, P1, robust,
                                                            trim_sigma)
+        if good and isinstance(where, np.ndarray):
+            row.update(_edge_sensitivity(maps, fits, where, P1, robust, trim_sigma))
         if reference_maps is not None and good:
             row.update(_reference(reference_maps, where, P1, robust, trim_sigma, good[0]))
         if truth_depth is not None:
@@ -203,9 +205,9 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 truth_where = _majority(where, truth_labels)
             fit = _fit(np.asarray(truth_depth, dtype=np.float32), truth_where, P1, False, 0.0)
             row["truth_depth_mm"] = float(fit.center_depth_mm) if fit is not None else None
-            if good and not named:  # a found plane: the true surface of the whole region
-                fit = _fit(np.asarray(truth_depth, dtype=np.float32), where, P1, robust,
-                           trim_sigma)
+            if good and not named:  # a found plane: the true surface on the pixels it used
+                fit = _fit(np.asarray(truth_depth, dtype=np.float32),
+                           used_pixels(good[0], where, truth_depth.shape), P1, False, 0.0)
             if fit is not None and good:  # the true plane on the measured plane's centre ray
                 row["truth_at_centre_mm"] = _on_centre_ray(fit, good[0], where, P1)
         rows.append(row)
@@ -271,6 +273,67 @@ def _trim_sensitivity(maps: list[np.ndarray], fits: list[Any], where: Any, P1: n
                     moves.append(abs(value - float(fit.center_depth_mm)) * 1000.0)
         return max(moves) if moves else None
     return None
+
+
+#: how far (px) a region is eroded for its edge sensitivity: the stereo matching window's
+#: reach, within which an outline's pixels read between the two surfaces (edges.py: ~15 px)
+EDGE_ERODE_PX = 15
+
+
+def _edge_sensitivity(maps: list[np.ndarray], fits: list[Any], mask: np.ndarray,
+                      P1: np.ndarray, robust: bool, trim_sigma: float) -> dict[str, Any]:
+    """How far the region's inner part sits from the fitted plane (its edge pixels' pull), µm.
+
+    The pixels within :data:`EDGE_ERODE_PX` of the region's outline are where a matching
+    window straddles the outline and reads between two surfaces. With them left out and the
+    plane's tilt kept, the depth moves by the mean residual of the inner pixels (positive:
+    behind the plane), along the viewing ray (÷ the normal's z). Averaged over the frames,
+    ``edge_sensitivity_um`` (signed); ``edge_kept`` is the inner share of the fit's pixels
+    (the noise alone moves the inner mean by about ``u_noise·√(1/kept − 1)``).
+    """
+    import cv2
+
+    size = 2 * EDGE_ERODE_PX + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    ys, xs = np.nonzero(mask)
+    if xs.size == 0:
+        return {"edge_sensitivity_um": None}
+    x0, y0 = int(xs.min()), int(ys.min())
+    inner = cv2.erode(mask.astype(np.uint8), kernel, borderValue=1).astype(bool)
+    moves, kept = [], []
+    for fit in fits:
+        if fit is None:
+            continue
+        r = fit.residual_um
+        h, w = r.shape
+        crop = inner[y0:y0 + h, x0:x0 + w]
+        used = np.isfinite(r)
+        inside = used & crop
+        if inside.sum() < 16 or inside.sum() == used.sum():
+            continue
+        nz = abs(float(fit.normal[2])) or 1.0
+        moves.append(float(np.mean(r[inside])) / nz)
+        kept.append(float(inside.sum()) / float(used.sum()))
+    if not moves:
+        return {"edge_sensitivity_um": None}
+    return {"edge_sensitivity_um": float(np.mean(moves)), "edge_kept": float(np.mean(kept)),
+            "edge_erode_px": EDGE_ERODE_PX}
+
+
+def used_pixels(fit: Any, where: Any, shape: tuple[int, int]) -> np.ndarray:
+    """The full-size mask of the pixels a fit used (finite residuals, its crop placed back)."""
+    out = np.zeros(shape, dtype=bool)
+    if isinstance(where, np.ndarray):
+        ys, xs = np.nonzero(where)
+        if xs.size == 0:
+            return out
+        x, y = int(xs.min()), int(ys.min())
+    else:
+        x, y = (int(round(float(v))) for v in where[:2])
+    used = np.isfinite(fit.residual_um)
+    h, w = used.shape
+    out[y:y + h, x:x + w] = used[:shape[0] - y, :shape[1] - x]
+    return out
 
 
 def _reference(maps: list[np.ndarray], where: Any, P1: np.ndarray, robust: bool,

@@ -241,5 +241,6 @@ def test_fused_depth_is_checked_against_stereo():
     method = [c for c in b["components"] if c["name"].startswith("measurement method")][0]
     assert method["u"] == pytest.approx(0.030 / math.sqrt(3), rel=1e-6)
     alone = judge.depth_budget({**region, "stereo_share": 0.0, "stereo_depth_mm": None}, cal)
-    assert alone["U"] is None and alone["text"].endswith("(U not evaluable)")
+    assert alone["U"] is None and alone["text"].startswith("not measured (no stereo support")
+    assert b["measured"] and not alone["measured"]
     assert any("without stereo support" in w for w in alone["warnings"])
