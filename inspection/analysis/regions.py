@@ -14,7 +14,16 @@ import numpy as np
 
 from inspection.analysis.budget import region_noise
 from inspection.analysis.edges import trim_occluding_edges
-from inspection.analysis.fitting import find_layers, find_planes, trimmed_plane_fit
+from inspection.analysis.fitting import find_layers, find_planes
+from inspection.analysis.sensitivity import (
+    EDGE_ERODE_PX,
+    edge_sensitivity,
+    on_centre_ray,
+    safe_fit,
+    stereo_reference,
+    trim_sensitivity,
+    used_pixels,
+)
 from inspection.errors import RunError
 from inspection.recipe import CardSpec, GridSpec, ShotSpec
 
@@ -168,7 +177,7 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 row["mask_array"] = where
         else:
             row["bbox_px"] = [int(v) for v in where]
-        fits = [_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
+        fits = [safe_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
         good = [f for f in fits if f is not None]
         if not good:
             row.update(_empty_fit())
@@ -189,12 +198,12 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 **noise_summary(good),
             })
         if good and trim_sigma > 0:
-            row["trim_sensitivity_um"] = _trim_sensitivity(maps, fits, where, P1, robust,
+            row["trim_sensitivity_um"] = trim_sensitivity(maps, fits, where, P1, robust,
                                                            trim_sigma)
         if good and isinstance(where, np.ndarray):
-            row.update(_edge_sensitivity(maps, fits, where, P1, robust, trim_sigma))
+            row.update(edge_sensitivity(maps, fits, where, P1, robust, trim_sigma))
         if reference_maps is not None and good:
-            row.update(_reference(reference_maps, where, P1, robust, trim_sigma, good[0]))
+            row.update(stereo_reference(reference_maps, where, P1, robust, trim_sigma, good[0]))
         if truth_depth is not None:
             truth_where = where
             named = [i for i, n in (truth_names or {}).items() if n == region.get("label")]
@@ -203,13 +212,13 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                                                                                named)
             elif truth_labels is not None and isinstance(where, np.ndarray):
                 truth_where = _majority(where, truth_labels)
-            fit = _fit(np.asarray(truth_depth, dtype=np.float32), truth_where, P1, False, 0.0)
+            fit = safe_fit(np.asarray(truth_depth, dtype=np.float32), truth_where, P1, False, 0.0)
             row["truth_depth_mm"] = float(fit.center_depth_mm) if fit is not None else None
             if good and not named:  # a found plane: the true surface on the pixels it used
-                fit = _fit(np.asarray(truth_depth, dtype=np.float32),
+                fit = safe_fit(np.asarray(truth_depth, dtype=np.float32),
                            used_pixels(good[0], where, truth_depth.shape), P1, False, 0.0)
             if fit is not None and good:  # the true plane on the measured plane's centre ray
-                row["truth_at_centre_mm"] = _on_centre_ray(fit, good[0], where, P1)
+                row["truth_at_centre_mm"] = on_centre_ray(fit, good[0], where, P1)
         rows.append(row)
     return rows
 
@@ -230,145 +239,6 @@ def noise_summary(fits: list[Any]) -> dict[str, Any]:
             "corr_length_px": float(np.mean([s["corr_length_px"] for s in stats])),
             "misfit_um": float(np.mean([s["misfit_um"] for s in stats])),
             "misfit_sd_um": float(np.sqrt(np.mean([s["misfit_sd_um"] ** 2 for s in stats])))}
-
-
-def _on_centre_ray(truth_fit: Any, fit: Any, where: Any, P1: np.ndarray) -> float | None:
-    """Depth of the truth's plane on the viewing ray through the measured fit's centre pixel.
-
-    The plane coefficients are in camera coordinates (``Z = c0 + c1·X + c2·Y``, whatever the
-    crop); the centre pixel is in the crop of ``where`` (``crop_to_region``).
-    """
-    from inspection.analysis.fitting import crop_to_region
-
-    _, _, shifted = crop_to_region(_shape_probe(where), where, P1)
-    u, v = fit.center_px
-    a = (u - shifted[0, 2]) / shifted[0, 0]
-    b = (v - shifted[1, 2]) / shifted[1, 1]
-    c0, c1, c2 = truth_fit.coefficients
-    denominator = 1.0 - c1 * a - c2 * b
-    return float(c0 / denominator) if abs(denominator) > 1e-9 else None
-
-
-#: the trimming thresholds the centre depth's sensitivity is taken between (× trim_sigma)
-TRIM_FACTORS = (0.75, 1.5)
-
-
-def _trim_sensitivity(maps: list[np.ndarray], fits: list[Any], where: Any, P1: np.ndarray,
-                      robust: bool, trim_sigma: float) -> float | None:
-    """How far the centre depth moves when the trimming threshold changes, µm.
-
-    The largest |change| of the first measured frame's centre depth, on the same centre ray,
-    when ``trim_sigma`` is scaled by each of :data:`TRIM_FACTORS` (the threshold is a choice;
-    with a one-sided tail of mismatches the trimmed plane's position depends on it).
-    """
-    for depth, fit in zip(maps, fits, strict=True):
-        if fit is None:
-            continue
-        moves = []
-        for factor in TRIM_FACTORS:
-            other = _fit(depth, where, P1, robust, trim_sigma * factor)
-            if other is not None:
-                value = _on_centre_ray(other, fit, where, P1)
-                if value is not None:
-                    moves.append(abs(value - float(fit.center_depth_mm)) * 1000.0)
-        return max(moves) if moves else None
-    return None
-
-
-#: how far (px) a region is eroded for its edge sensitivity: the stereo matching window's
-#: reach, within which an outline's pixels read between the two surfaces (edges.py: ~15 px)
-EDGE_ERODE_PX = 15
-
-
-def _edge_sensitivity(maps: list[np.ndarray], fits: list[Any], mask: np.ndarray,
-                      P1: np.ndarray, robust: bool, trim_sigma: float) -> dict[str, Any]:
-    """How far the region's inner part sits from the fitted plane (its edge pixels' pull), µm.
-
-    The pixels within :data:`EDGE_ERODE_PX` of the region's outline are where a matching
-    window straddles the outline and reads between two surfaces. With them left out and the
-    plane's tilt kept, the depth moves by the mean residual of the inner pixels (positive:
-    behind the plane), along the viewing ray (÷ the normal's z). Averaged over the frames,
-    ``edge_sensitivity_um`` (signed); ``edge_kept`` is the inner share of the fit's pixels
-    (the noise alone moves the inner mean by about ``u_noise·√(1/kept − 1)``).
-    """
-    import cv2
-
-    size = 2 * EDGE_ERODE_PX + 1
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
-    ys, xs = np.nonzero(mask)
-    if xs.size == 0:
-        return {"edge_sensitivity_um": None}
-    x0, y0 = int(xs.min()), int(ys.min())
-    inner = cv2.erode(mask.astype(np.uint8), kernel, borderValue=1).astype(bool)
-    moves, kept = [], []
-    for fit in fits:
-        if fit is None:
-            continue
-        r = fit.residual_um
-        h, w = r.shape
-        crop = inner[y0:y0 + h, x0:x0 + w]
-        used = np.isfinite(r)
-        inside = used & crop
-        if inside.sum() < 16 or inside.sum() == used.sum():
-            continue
-        nz = abs(float(fit.normal[2])) or 1.0
-        moves.append(float(np.mean(r[inside])) / nz)
-        kept.append(float(inside.sum()) / float(used.sum()))
-    if not moves:
-        return {"edge_sensitivity_um": None}
-    return {"edge_sensitivity_um": float(np.mean(moves)), "edge_kept": float(np.mean(kept)),
-            "edge_erode_px": EDGE_ERODE_PX}
-
-
-def used_pixels(fit: Any, where: Any, shape: tuple[int, int]) -> np.ndarray:
-    """The full-size mask of the pixels a fit used (finite residuals, its crop placed back)."""
-    out = np.zeros(shape, dtype=bool)
-    if isinstance(where, np.ndarray):
-        ys, xs = np.nonzero(where)
-        if xs.size == 0:
-            return out
-        x, y = int(xs.min()), int(ys.min())
-    else:
-        x, y = (int(round(float(v))) for v in where[:2])
-    used = np.isfinite(fit.residual_um)
-    h, w = used.shape
-    out[y:y + h, x:x + w] = used[:shape[0] - y, :shape[1] - x]
-    return out
-
-
-def _reference(maps: list[np.ndarray], where: Any, P1: np.ndarray, robust: bool,
-               trim_sigma: float, fit: Any) -> dict[str, Any]:
-    """The stereo plane of a region on the measured plane's centre ray, and its pixel share."""
-    from ocfn.measure import region_mask
-
-    inside = region_mask(maps[0].shape, where)
-    share = float(np.isfinite(maps[0][inside]).mean()) if inside.any() else 0.0
-    depths = []
-    for depth in maps:
-        ref = _fit(depth, where, P1, robust, trim_sigma)
-        if ref is not None:
-            value = _on_centre_ray(ref, fit, where, P1)
-            if value is not None:
-                depths.append(value)
-    return {"stereo_depth_mm": float(np.mean(depths)) if depths else None,
-            "stereo_share": share}
-
-
-def _shape_probe(where: Any) -> np.ndarray:
-    """An array as large as ``where`` needs (crop_to_region only reads its shape for boxes)."""
-    if isinstance(where, np.ndarray):
-        return np.zeros(where.shape, dtype=np.float32)
-    x, y, w, h = (int(round(float(v))) for v in where)
-    return np.zeros((y + h, x + w), dtype=np.float32)
-
-
-def _fit(depth, where, P1, robust, trim_sigma):
-    from ocfn.errors import OcfnError
-
-    try:
-        return trimmed_plane_fit(depth, where, P1=P1, robust=robust, trim_sigma=trim_sigma)
-    except (OcfnError, ValueError):
-        return None
 
 
 def _empty_fit() -> dict[str, Any]:
@@ -397,4 +267,5 @@ def _get(obj: Any, name: str) -> Any:
     return obj[name] if isinstance(obj, dict) else getattr(obj, name)
 
 
-__all__ = ["fit_regions", "grid_regions", "shot_regions", "target_box"]
+__all__ = ["EDGE_ERODE_PX", "fit_regions", "grid_regions", "shot_regions", "target_box",
+           "used_pixels"]

@@ -1,0 +1,161 @@
+"""What a region's budget needs beyond its plane fit: sensitivities and the stereo reference.
+
+Each is measured on the run's own depth maps, never on the truth: how far the centre depth moves
+when the trimming threshold changes (:func:`trim_sensitivity`), how far the region's inner
+part sits from the plane its outline pulls (:func:`edge_sensitivity`), and the stereo plane of
+a fused region (:func:`stereo_reference`). :func:`on_centre_ray` evaluates any plane on the
+viewing ray through a fit's centre pixel, so every comparison is of the same quantity.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from inspection.analysis.fitting import trimmed_plane_fit
+
+
+def on_centre_ray(truth_fit: Any, fit: Any, where: Any, P1: np.ndarray) -> float | None:
+    """Depth of the truth's plane on the viewing ray through the measured fit's centre pixel.
+
+    The plane coefficients are in camera coordinates (``Z = c0 + c1·X + c2·Y``, whatever the
+    crop); the centre pixel is in the crop of ``where`` (``crop_to_region``).
+    """
+    from inspection.analysis.fitting import crop_to_region
+
+    _, _, shifted = crop_to_region(shape_probe(where), where, P1)
+    u, v = fit.center_px
+    a = (u - shifted[0, 2]) / shifted[0, 0]
+    b = (v - shifted[1, 2]) / shifted[1, 1]
+    c0, c1, c2 = truth_fit.coefficients
+    denominator = 1.0 - c1 * a - c2 * b
+    return float(c0 / denominator) if abs(denominator) > 1e-9 else None
+
+
+#: the trimming thresholds the centre depth's sensitivity is taken between (× trim_sigma)
+TRIM_FACTORS = (0.75, 1.5)
+
+
+def trim_sensitivity(maps: list[np.ndarray], fits: list[Any], where: Any, P1: np.ndarray,
+                      robust: bool, trim_sigma: float) -> float | None:
+    """How far the centre depth moves when the trimming threshold changes, µm.
+
+    The largest |change| of the first measured frame's centre depth, on the same centre ray,
+    when ``trim_sigma`` is scaled by each of :data:`TRIM_FACTORS` (the threshold is a choice;
+    with a one-sided tail of mismatches the trimmed plane's position depends on it).
+    """
+    for depth, fit in zip(maps, fits, strict=True):
+        if fit is None:
+            continue
+        moves = []
+        for factor in TRIM_FACTORS:
+            other = safe_fit(depth, where, P1, robust, trim_sigma * factor)
+            if other is not None:
+                value = on_centre_ray(other, fit, where, P1)
+                if value is not None:
+                    moves.append(abs(value - float(fit.center_depth_mm)) * 1000.0)
+        return max(moves) if moves else None
+    return None
+
+
+#: how far (px) a region is eroded for its edge sensitivity: the stereo matching window's
+#: reach, within which an outline's pixels read between the two surfaces (edges.py: ~15 px)
+EDGE_ERODE_PX = 15
+
+
+def edge_sensitivity(maps: list[np.ndarray], fits: list[Any], mask: np.ndarray,
+                      P1: np.ndarray, robust: bool, trim_sigma: float) -> dict[str, Any]:
+    """How far the region's inner part sits from the fitted plane (its edge pixels' pull), µm.
+
+    The pixels within :data:`EDGE_ERODE_PX` of the region's outline are where a matching
+    window straddles the outline and reads between two surfaces. With them left out and the
+    plane's tilt kept, the depth moves by the mean residual of the inner pixels (positive:
+    behind the plane), along the viewing ray (÷ the normal's z). Averaged over the frames,
+    ``edge_sensitivity_um`` (signed); ``edge_kept`` is the inner share of the fit's pixels
+    (the noise alone moves the inner mean by about ``u_noise·√(1/kept − 1)``).
+    """
+    import cv2
+
+    size = 2 * EDGE_ERODE_PX + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    ys, xs = np.nonzero(mask)
+    if xs.size == 0:
+        return {"edge_sensitivity_um": None}
+    x0, y0 = int(xs.min()), int(ys.min())
+    inner = cv2.erode(mask.astype(np.uint8), kernel, borderValue=1).astype(bool)
+    moves, kept = [], []
+    for fit in fits:
+        if fit is None:
+            continue
+        r = fit.residual_um
+        h, w = r.shape
+        crop = inner[y0:y0 + h, x0:x0 + w]
+        used = np.isfinite(r)
+        inside = used & crop
+        if inside.sum() < 16 or inside.sum() == used.sum():
+            continue
+        nz = abs(float(fit.normal[2])) or 1.0
+        moves.append(float(np.mean(r[inside])) / nz)
+        kept.append(float(inside.sum()) / float(used.sum()))
+    if not moves:
+        return {"edge_sensitivity_um": None}
+    return {"edge_sensitivity_um": float(np.mean(moves)), "edge_kept": float(np.mean(kept)),
+            "edge_erode_px": EDGE_ERODE_PX}
+
+
+def used_pixels(fit: Any, where: Any, shape: tuple[int, int]) -> np.ndarray:
+    """The full-size mask of the pixels a fit used (finite residuals, its crop placed back)."""
+    out = np.zeros(shape, dtype=bool)
+    if isinstance(where, np.ndarray):
+        ys, xs = np.nonzero(where)
+        if xs.size == 0:
+            return out
+        x, y = int(xs.min()), int(ys.min())
+    else:
+        x, y = (int(round(float(v))) for v in where[:2])
+    used = np.isfinite(fit.residual_um)
+    h, w = used.shape
+    out[y:y + h, x:x + w] = used[:shape[0] - y, :shape[1] - x]
+    return out
+
+
+def stereo_reference(maps: list[np.ndarray], where: Any, P1: np.ndarray, robust: bool,
+               trim_sigma: float, fit: Any) -> dict[str, Any]:
+    """The stereo plane of a region on the measured plane's centre ray, and its pixel share."""
+    from ocfn.measure import region_mask
+
+    inside = region_mask(maps[0].shape, where)
+    share = float(np.isfinite(maps[0][inside]).mean()) if inside.any() else 0.0
+    depths = []
+    for depth in maps:
+        ref = safe_fit(depth, where, P1, robust, trim_sigma)
+        if ref is not None:
+            value = on_centre_ray(ref, fit, where, P1)
+            if value is not None:
+                depths.append(value)
+    return {"stereo_depth_mm": float(np.mean(depths)) if depths else None,
+            "stereo_share": share}
+
+
+def shape_probe(where: Any) -> np.ndarray:
+    """An array as large as ``where`` needs (crop_to_region only reads its shape for boxes)."""
+    if isinstance(where, np.ndarray):
+        return np.zeros(where.shape, dtype=np.float32)
+    x, y, w, h = (int(round(float(v))) for v in where)
+    return np.zeros((y + h, x + w), dtype=np.float32)
+
+
+def safe_fit(depth: np.ndarray, where: Any, P1: np.ndarray, robust: bool,
+             trim_sigma: float) -> Any:
+    """:func:`trimmed_plane_fit`, or None where the region cannot be fitted."""
+    from ocfn.errors import OcfnError
+
+    try:
+        return trimmed_plane_fit(depth, where, P1=P1, robust=robust, trim_sigma=trim_sigma)
+    except (OcfnError, ValueError):
+        return None
+
+
+__all__ = ["EDGE_ERODE_PX", "TRIM_FACTORS", "edge_sensitivity", "on_centre_ray", "safe_fit",
+           "shape_probe", "stereo_reference", "trim_sensitivity", "used_pixels"]
