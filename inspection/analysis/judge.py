@@ -50,18 +50,23 @@ def depth_budget(region: dict[str, Any], cal: dict[str, Any], *,
                          "capture 3 or more)"]
     b = gum.combine(quantity, depth, "mm", comps + cal_comps, warnings_=warns)
     b["measured"] = True
+    why = None
     if any(c["name"].startswith("measurement method") and c["u"] is None for c in comps):
         # the fused depth rests on the monocular prior alone: no measurement, no U; abstain
         b["warnings"].append("fused depth without stereo support in this region: the monocular "
                              "prior's error cannot be evaluated, no U is stated and the depth "
                              "is not reported as measured")
+        why = "no stereo support; the prior alone reads {}"
+    elif depth is not None and comps[0]["u"] is None:
+        b["warnings"].append(f"{region.get('n_px')} px in the region: too few to evaluate its "
+                             f"per-pixel noise, no U is stated and the depth is not reported "
+                             f"as measured")
+        why = f"{region.get('n_px')} px, too few to evaluate the noise; the fit reads {{}}"
+    if why is not None:
+        reads = gum.format_measurement(depth, None, "mm")
         b.update({"U": None, "u_c_partial": b["u_c"], "u_c": None, "measured": False,
-                  "text": ABSTAIN_TEXT.format(gum.format_measurement(depth, None, "mm"))})
+                  "text": f"not measured ({why.format(reads)})"})
     return b
-
-
-#: the text of a depth the run abstains from: the fused map there is the prior alone
-ABSTAIN_TEXT = "not measured (no stereo support; the prior alone reads {})"
 
 
 def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> list[dict]:

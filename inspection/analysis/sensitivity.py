@@ -62,6 +62,8 @@ def trim_sensitivity(maps: list[np.ndarray], fits: list[Any], where: Any, P1: np
 #: how far (px) a region is eroded for its edge sensitivity: the stereo matching window's
 #: reach, within which an outline's pixels read between the two surfaces (edges.py: ~15 px)
 EDGE_ERODE_PX = 15
+#: narrower bands tried, in turn, where the region has no inner part beyond the full reach
+EDGE_RADII_PX = (EDGE_ERODE_PX, 8, 4, 2)
 
 
 def edge_sensitivity(maps: list[np.ndarray], fits: list[Any], mask: np.ndarray,
@@ -73,35 +75,42 @@ def edge_sensitivity(maps: list[np.ndarray], fits: list[Any], mask: np.ndarray,
     plane's tilt kept, the depth moves by the mean residual of the inner pixels (positive:
     behind the plane), along the viewing ray (÷ the normal's z). Averaged over the frames,
     ``edge_sensitivity_um`` (signed); ``edge_kept`` is the inner share of the fit's pixels
-    (the noise alone moves the inner mean by about ``u_noise·√(1/kept − 1)``).
+    (the noise alone moves the inner mean by about ``u_noise·√(1/kept − 1)``). A region with
+    no inner part beyond the full reach (≥ 16 px and 10 % of its pixels) is tried with the
+    narrower bands of :data:`EDGE_RADII_PX`; ``edge_erode_px`` is the band used. The view's
+    border is no outline.
     """
     import cv2
 
-    size = 2 * EDGE_ERODE_PX + 1
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
     ys, xs = np.nonzero(mask)
-    if xs.size == 0:
+    good = [f for f in fits if f is not None]
+    if xs.size == 0 or not good:
         return {"edge_sensitivity_um": None}
     x0, y0 = int(xs.min()), int(ys.min())
-    inner = cv2.erode(mask.astype(np.uint8), kernel, borderValue=1).astype(bool)
+    h, w = good[0].residual_um.shape
+    pad = EDGE_ERODE_PX + 1  # the view's border is no outline: pad the region beyond it
+    crop = np.pad(mask, pad, constant_values=True)[y0:y0 + h + 2 * pad, x0:x0 + w + 2 * pad]
+    distance = cv2.distanceTransform(crop.astype(np.uint8), cv2.DIST_L2, 5)[pad:-pad, pad:-pad]
+    for radius in EDGE_RADII_PX:  # a narrow region: the widest band that leaves an inner part
+        inner = distance > radius
+        used = np.isfinite(good[0].residual_um)
+        if (used & inner).sum() >= max(16, 0.1 * used.sum()):
+            break
+    else:
+        return {"edge_sensitivity_um": None}
     moves, kept = [], []
-    for fit in fits:
-        if fit is None:
-            continue
-        r = fit.residual_um
-        h, w = r.shape
-        crop = inner[y0:y0 + h, x0:x0 + w]
-        used = np.isfinite(r)
-        inside = used & crop
+    for fit in good:
+        used = np.isfinite(fit.residual_um)
+        inside = used & inner
         if inside.sum() < 16 or inside.sum() == used.sum():
             continue
         nz = abs(float(fit.normal[2])) or 1.0
-        moves.append(float(np.mean(r[inside])) / nz)
+        moves.append(float(np.mean(fit.residual_um[inside])) / nz)
         kept.append(float(inside.sum()) / float(used.sum()))
     if not moves:
         return {"edge_sensitivity_um": None}
     return {"edge_sensitivity_um": float(np.mean(moves)), "edge_kept": float(np.mean(kept)),
-            "edge_erode_px": EDGE_ERODE_PX}
+            "edge_erode_px": radius}
 
 
 def used_pixels(fit: Any, where: Any, shape: tuple[int, int]) -> np.ndarray:
@@ -157,5 +166,6 @@ def safe_fit(depth: np.ndarray, where: Any, P1: np.ndarray, robust: bool,
         return None
 
 
-__all__ = ["EDGE_ERODE_PX", "TRIM_FACTORS", "edge_sensitivity", "on_centre_ray", "safe_fit",
+__all__ = ["EDGE_ERODE_PX", "EDGE_RADII_PX", "TRIM_FACTORS", "edge_sensitivity", "on_centre_ray",
+           "safe_fit",
            "shape_probe", "stereo_reference", "trim_sensitivity", "used_pixels"]

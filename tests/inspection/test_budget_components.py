@@ -88,6 +88,10 @@ def test_prior_alone_is_an_abstention_not_a_measurement():
     assert entry["measured"] is False and entry["budget"]["U"] is None
     assert entry["depth_text"] == "not measured (no stereo support; the prior alone reads " \
                                   "248.2 mm)"
+    tiny = judge.depth_budget({**region, "stereo_share": 0.5, "stereo_depth_mm": 248.1,
+                               "noise_um": None, "n_eff": None, "n_px": 7}, cal)
+    assert not tiny["measured"] and tiny["U"] is None
+    assert tiny["text"].startswith("not measured (7 px, too few to evaluate the noise")
     cards = [{"label": "8", "nominal_mm": 250.0, "measured_mm": 248.16, "error_mm": -1.84,
               "error_pct": -0.736, "tolerance_pct": 1.0}]
     judge.judge_cards(cards, [region], cal, rule="guarded")
