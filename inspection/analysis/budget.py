@@ -23,8 +23,10 @@ The components and where each comes from:
   distribution (``/√3``).
 - **trimming** (type B): how far the centre depth moves when the outlier threshold of the
   trimmed fit is scaled by 0.75 and 1.5 (rectangular, the largest move as half-width).
+- **edge pixels** (type B, found regions): how far the depth moves without the pixels within
+  the matching reach of the outline, beyond the noise (``analysis.sensitivity``; rectangular).
 - **measurement method** (type B, fused depth only): the fused plane against the stereo plane
-  of the same region on the same centre ray (rectangular); not evaluable without stereo.
+  of the same region on the same centre ray (rectangular); without stereo no measurement.
 - **repeatability across frames** (type A): the standard deviation ``s`` of a region's depth
   across the F frames of a step over ``√F``. The per-pixel noise line then keeps only its part
   that is the same on every frame, ``√max(u_noise² − s², 0)`` (the frame-to-frame part is in

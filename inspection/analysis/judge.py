@@ -23,8 +23,10 @@ STATEMENT = (
     "Each result carries a budget (JCGM 100, GUM). A plane's depth: the spatially correlated "
     "per-pixel noise of its region (σ of the plane's residuals over √n_eff, n_eff the smaller "
     "of the autocorrelation's and the block means' estimate), the plane model's misfit beyond "
-    "the noise (a quadratic surface against the plane), the trimming threshold's effect, for "
-    "fused depth the fused plane against the stereo plane, the repeatability across frames, "
+    "the noise (a quadratic surface against the plane), the trimming threshold's effect, the "
+    "pull of the pixels within the matching reach of a found region's outline beyond the "
+    "noise, for fused depth the fused plane against the stereo plane, the repeatability "
+    "across frames, "
     "and the calibration (standard uncertainties of the baseline and the rectified focal length "
     "declared by the calibration file; depth scales with f·B). A sweep step's displacement: "
     "what does not cancel between the two steps (the spread of the regions' displacements and "
@@ -33,7 +35,8 @@ STATEMENT = (
     "the line. U = k·u_c with k = 2, or Student's t for the Welch–Satterthwaite degrees of "
     "freedom where a type-A component rests on few; components are taken as uncorrelated. "
     "Flatness is judged only where the region's per-pixel noise alone would read below the "
-    "limit."
+    "limit. A region without stereo support (the prior alone) or with too few pixels to "
+    "evaluate its noise is not measured: no value with a U is stated for it."
 )
 
 
