@@ -119,19 +119,22 @@ def results(kind: str, label: str, analysis: dict) -> list[dict]:
     """(type, label, measured, truth, U, U without the stage) of every result with a truth."""
     rows = []
     if kind == "cards":
-        for card in analysis.get("cards", []):
-            if card.get("truth_mm") is not None and card.get("u_mm"):
+        for card in analysis.get("cards", []):  # found: a card with no U stated is a miss
+            if card.get("truth_mm") is not None and card.get("measured_mm") is not None:
                 rows.append({"type": "card depth", "run": label, "item": card["label"],
-                             "error": card["measured_mm"] - card["truth_mm"], "U": card["u_mm"],
-                             "unit": "mm"})
+                             "error": card["measured_mm"] - card["truth_mm"],
+                             "U": card.get("u_mm") or 0.0, "unit": "mm"})
+            elif card.get("measured_mm") is None:  # not found: no answer, a miss
+                rows.append({"type": "card depth", "run": label, "item": card["label"],
+                             "error": float("nan"), "U": 0.0, "unit": "mm"})
     elif kind == "sweep":
         response = analysis["step_response"]
         steps = response["steps"]
         for s in steps[1:]:
-            if s.get("truth_um") is not None and s.get("u_um"):
+            if s.get("truth_um") is not None and s.get("measured_um") is not None:
                 rows.append({"type": "step displacement", "run": label, "item": s["index"],
-                             "error": s["measured_um"] - s["truth_um"], "U": s["u_um"],
-                             "unit": "µm"})
+                             "error": s["measured_um"] - s["truth_um"],
+                             "U": s.get("u_um") or 0.0, "unit": "µm"})
         x = np.array([s["commanded_um"] for s in steps])
         t = np.array([s.get("truth_um", np.nan) for s in steps])
         b = response.get("slope_budget")
@@ -177,8 +180,8 @@ def table(rows: list[dict], key: str = "U") -> list[str]:
         ratio = np.array([r[key] / max(abs(r["error"]), 1e-12) for r in sel if r[key]]
                          or [np.nan])
         unit = sel[0]["unit"] if kind not in ("all", answered) else ""
-        err = np.median([abs(r["error"]) for r in sel])
-        u = np.median([r[key] for r in sel])
+        err = np.nanmedian([abs(r["error"]) for r in sel])
+        u = np.median([r[key] for r in sel if r[key]] or [np.nan])
         missing = sum(1 for r in sel if not r[key])
         out.append(f"| {kind} | {len(sel)} | {missing} | {np.mean(en <= 1.0):.2f} | "
                    f"{np.median(ratio):.2f} | "

@@ -87,7 +87,12 @@ def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> li
         u = noise / math.sqrt(n_eff)
         note = (f"σ = {noise:.3g} µm per pixel over {region.get('n_px')} px, correlation area "
                 f"{region.get('corr_area_px') or 1:.3g} px → n_eff = {n_eff:.0f}; u = σ/√n_eff")
-        if s_um is not None:
+        if s_um is not None and region.get("u_pattern_um") is not None:
+            u = float(region["u_pattern_um"])
+            note += (f" = {region.get('u_single_um', 0.0):.3g} µm on one frame, of it the "
+                     f"part the same on every frame (the frames' mean residual map): "
+                     f"{u:.3g} µm; the rest is in the repeatability")
+        elif s_um is not None:
             note += f" = {u:.3g} µm, less the frame-to-frame part s = {s_um:.3g} µm"
             u = math.sqrt(max(u * u - s_um * s_um, 0.0))
         comps.append(gum.component("per-pixel noise, spatially correlated", scale * u,

@@ -233,12 +233,39 @@ def noise_summary(fits: list[Any]) -> dict[str, Any]:
     stats = [s for s in (region_noise(f.residual_um) for f in fits) if s is not None]
     if not stats:
         return {"noise_um": None, "n_eff": None, "corr_area_px": None, "misfit_um": None}
-    return {"noise_um": float(np.sqrt(np.mean([s["noise_um"] ** 2 for s in stats]))),
+    return {**_fixed_pattern(fits, stats),
+            "noise_um": float(np.sqrt(np.mean([s["noise_um"] ** 2 for s in stats]))),
             "n_eff": float(np.mean([s["n_eff"] for s in stats])),
             "corr_area_px": float(np.mean([s["corr_area_px"] for s in stats])),
             "corr_length_px": float(np.mean([s["corr_length_px"] for s in stats])),
             "misfit_um": float(np.mean([s["misfit_um"] for s in stats])),
             "misfit_sd_um": float(np.sqrt(np.mean([s["misfit_sd_um"] ** 2 for s in stats])))}
+
+
+def _fixed_pattern(fits: list[Any], stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """The part of the noise of a region's mean that is the same on every frame, µm.
+
+    One frame's residuals give ``u₁ = σ/√n_eff``, the uncertainty of the region's mean from
+    its spatial noise, of which a part ``u_p`` is the same on every frame (the texture's
+    pattern) and a part ``u_v`` is new on each. The mean residual map over the F frames gives
+    ``u_m² = u_p² + u_v²/F`` and one frame ``u₁² = u_p² + u_v²``, so
+    ``u_p² = (F·u_m² − u₁²)/(F − 1)``. The whole-region offset that moves from frame to frame
+    is not in any residual map (each frame's plane takes it out): the repeatability across
+    frames holds it, and ``u_v`` with it. Empty with one frame.
+    """
+    shapes = {f.residual_um.shape for f in fits}
+    if len(fits) < 2 or len(shapes) != 1 or len(stats) != len(fits):
+        return {}
+    stack = np.stack([f.residual_um for f in fits])
+    mean = np.where(np.isfinite(stack).all(axis=0), stack.mean(axis=0), np.nan)
+    pooled = region_noise(mean)
+    if pooled is None:
+        return {}
+    F = len(fits)
+    u1 = float(np.mean([s["noise_um"] ** 2 / s["n_eff"] for s in stats]))
+    um = pooled["noise_um"] ** 2 / pooled["n_eff"]
+    return {"u_pattern_um": float(np.sqrt(max((F * um - u1) / (F - 1), 0.0))),
+            "u_single_um": float(np.sqrt(u1))}
 
 
 def _empty_fit() -> dict[str, Any]:

@@ -96,3 +96,32 @@ def test_prior_alone_is_an_abstention_not_a_measurement():
               "error_pct": -0.736, "tolerance_pct": 1.0}]
     judge.judge_cards(cards, [region], cal, rule="guarded")
     assert cards[0]["status"] == gum.NOT_MEASURABLE
+
+
+def _smooth(rng, sigma_px: float, shape=(160, 200)) -> np.ndarray:
+    from scipy.ndimage import gaussian_filter
+
+    field = gaussian_filter(rng.standard_normal(shape), sigma_px)
+    return field / field.std()
+
+
+def test_the_pattern_the_same_on_every_frame_is_told_from_the_new_noise():
+    from types import SimpleNamespace
+
+    from inspection.analysis.budget import region_noise
+    from inspection.analysis.regions import noise_summary
+
+    rng = np.random.default_rng(11)
+    fixed = 40.0 * _smooth(rng, 2.0)  # µm: the texture's pattern, the same on every frame
+    frames = [fixed + 60.0 * rng.standard_normal(fixed.shape) for _ in range(4)]
+    summary = noise_summary([SimpleNamespace(residual_um=f) for f in frames])
+    alone = region_noise(fixed)
+    expected = alone["noise_um"] / math.sqrt(alone["n_eff"])
+    assert summary["u_pattern_um"] == pytest.approx(expected, rel=0.25)
+    assert summary["u_single_um"] > summary["u_pattern_um"]
+    # new noise on every frame and no pattern: (nearly) nothing is the same on every frame
+    white = [60.0 * rng.standard_normal(fixed.shape) for _ in range(4)]
+    none = noise_summary([SimpleNamespace(residual_um=f) for f in white])
+    assert none["u_pattern_um"] < 0.3 * none["u_single_um"]
+    # one frame: nothing to tell apart
+    assert "u_pattern_um" not in noise_summary([SimpleNamespace(residual_um=frames[0])])
