@@ -22,7 +22,7 @@ The sheet of the bundled scene lies 0.2 mm in front of its board, so a plane ove
 surfaces; two extra runs put the sheet flush with the board and are tabled apart.
 
     nice .venv/bin/python benchmarks/coverage.py [--quick] [--keep DIR] [--card-frames 1]
-        [--only cards|sweep|sheet] [--json FILE]
+        [--sheet-frames 3] [--only cards|sweep|sheet] [--json FILE]
 
 Targets: fraction with |E_n| ≤ 1 ≥ 0.9 (0.95 the aim), median U/|error| ≤ 3.
 """
@@ -85,9 +85,10 @@ def sweep_recipe(texture_seed: int, step_um: float, count: int) -> str:
     return text
 
 
-def sheet_recipe(seed: int, angle_deg: float, flush: bool = False) -> str:
+def sheet_recipe(seed: int, angle_deg: float, flush: bool = False, frames: int = 1) -> str:
     text = (ROOT / "recipes" / "textureless-paper.toml").read_text(encoding="utf-8")
     text = _set(text, "seed", str(seed))
+    text = _set(text, "frames", str(frames))
     vary = (f'"sheet.rotation_deg" = [0.0, {angle_deg}, 0.0]\n'
             f'"board.rotation_deg" = [0.0, {angle_deg}, 0.0]')
     if flush:  # the sheet 10 µm (not 200 µm) in front of the board: one surface, one truth
@@ -196,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write every result here")
     parser.add_argument("--card-frames", type=int, default=1,
                         help="frames per card scene (the budget's repeatability needs >= 2)")
+    parser.add_argument("--sheet-frames", type=int, default=1,
+                        help="frames per inclined-sheet shot (the bundled recipe takes 1)")
     parser.add_argument("--only", choices=("cards", "sweep", "sheet"), help="one kind of run")
     args = parser.parse_args(argv)
     plan: list[tuple[str, str, str]] = []
@@ -213,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                      sweep_recipe(texture, step, count=4)))
     for seed, angle, flush in sheet_runs:
         plan.append(("sheet", f"sheet{'-flush' if flush else ''}-seed{seed}-{angle:.0f}deg",
-                     sheet_recipe(seed, angle, flush)))
+                     sheet_recipe(seed, angle, flush, args.sheet_frames)))
     if args.only:
         plan = [p for p in plan if p[0] == args.only]
     rows: list[dict] = []
@@ -229,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
             worst = max((_en(r) for r in new), default=float("nan"))
             print(f"[{number}/{len(plan)}] {label}: {len(new)} results, worst |E_n| "
                   f"{worst:.2f}, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    print(f"{len(plan)} virtual-rig runs ({args.card_frames} frame(s) per card scene), "
+    print(f"{len(plan)} virtual-rig runs ({args.card_frames} frame(s) per card scene, "
+          f"{args.sheet_frames} per sheet shot), "
           f"{len(rows)} results, "
           f"{time.perf_counter() - started:.0f} s\n")
     print("\n".join(table(rows)))
