@@ -9,19 +9,20 @@ value with the rig's ground truth: E_n = |measured − true| / U, and U / |error
 
 Results: each card's depth (truth: the rendered card's plane fitted the same way), each step's
 displacement and each sweep's slope (truth: the rendered travel), each single-shot plane's
-depth (truth: the rendered plane on the measured plane's centre ray).
-Planes the fused map found where stereo has no match (the prior alone) are counted apart: their
-budget says its U leaves out the prior's error (they are misses in the "all" row).
+depth (truth: the least-squares plane of the rendered surface over the very pixels the
+measured plane used, on the measured plane's centre ray: the same measurand).
+Planes the fused map found where stereo has no match (the prior alone) are not reported as
+measured (the analysis abstains: no stereo, no measurement); they are counted apart and are
+misses in the "all" row (no answer = wrong); the row "all, abstentions left out" stands beside.
 The stage is declared to the budget by its specification; the rig renders at the stage's
 reported position, so its truth holds no stage error: for slopes the table also gives E_n with
 the camera's part of U alone (the stage components left out).
 
-The sheet of the bundled scene lies 0.2 mm in front of its board, so a plane over both has no
-single true depth (the truth is the whole region's surface, the stereo sees mostly the
-textured board); two extra runs put the sheet flush with the board and are tabled apart.
+The sheet of the bundled scene lies 0.2 mm in front of its board, so a plane over both spans two
+surfaces; two extra runs put the sheet flush with the board and are tabled apart.
 
     nice .venv/bin/python benchmarks/coverage.py [--quick] [--keep DIR] [--card-frames 1]
-        [--only cards|sweep|sheet] [--json FILE]
+        [--sheet-frames 3] [--only cards|sweep|sheet] [--json FILE]
 
 Targets: fraction with |E_n| ≤ 1 ≥ 0.9 (0.95 the aim), median U/|error| ≤ 3.
 """
@@ -84,9 +85,10 @@ def sweep_recipe(texture_seed: int, step_um: float, count: int) -> str:
     return text
 
 
-def sheet_recipe(seed: int, angle_deg: float, flush: bool = False) -> str:
+def sheet_recipe(seed: int, angle_deg: float, flush: bool = False, frames: int = 1) -> str:
     text = (ROOT / "recipes" / "textureless-paper.toml").read_text(encoding="utf-8")
     text = _set(text, "seed", str(seed))
+    text = _set(text, "frames", str(frames))
     vary = (f'"sheet.rotation_deg" = [0.0, {angle_deg}, 0.0]\n'
             f'"board.rotation_deg" = [0.0, {angle_deg}, 0.0]')
     if flush:  # the sheet 10 µm (not 200 µm) in front of the board: one surface, one truth
@@ -118,19 +120,22 @@ def results(kind: str, label: str, analysis: dict) -> list[dict]:
     """(type, label, measured, truth, U, U without the stage) of every result with a truth."""
     rows = []
     if kind == "cards":
-        for card in analysis.get("cards", []):
-            if card.get("truth_mm") is not None and card.get("u_mm"):
+        for card in analysis.get("cards", []):  # found: a card with no U stated is a miss
+            if card.get("truth_mm") is not None and card.get("measured_mm") is not None:
                 rows.append({"type": "card depth", "run": label, "item": card["label"],
-                             "error": card["measured_mm"] - card["truth_mm"], "U": card["u_mm"],
-                             "unit": "mm"})
+                             "error": card["measured_mm"] - card["truth_mm"],
+                             "U": card.get("u_mm") or 0.0, "unit": "mm"})
+            elif card.get("measured_mm") is None:  # not found: no answer, a miss
+                rows.append({"type": "card depth", "run": label, "item": card["label"],
+                             "error": float("nan"), "U": 0.0, "unit": "mm"})
     elif kind == "sweep":
         response = analysis["step_response"]
         steps = response["steps"]
         for s in steps[1:]:
-            if s.get("truth_um") is not None and s.get("u_um"):
+            if s.get("truth_um") is not None and s.get("measured_um") is not None:
                 rows.append({"type": "step displacement", "run": label, "item": s["index"],
-                             "error": s["measured_um"] - s["truth_um"], "U": s["u_um"],
-                             "unit": "µm"})
+                             "error": s["measured_um"] - s["truth_um"],
+                             "U": s.get("u_um") or 0.0, "unit": "µm"})
         x = np.array([s["commanded_um"] for s in steps])
         t = np.array([s.get("truth_um", np.nan) for s in steps])
         b = response.get("slope_budget")
@@ -148,7 +153,7 @@ def results(kind: str, label: str, analysis: dict) -> list[dict]:
             truth = plane.get("truth_at_centre_mm")
             if truth is not None and budget:
                 alone = any("without stereo support" in w for w in budget.get("warnings", []))
-                kind = "plane depth, no stereo (U incomplete)" if alone else "plane depth"
+                kind = "plane depth, no stereo (abstained)" if alone else "plane depth"
                 if "flush" in label and not alone:
                     kind = "plane depth, sheet flush with the board"
                 rows.append({"type": kind, "run": label, "item": plane["region"],
@@ -162,18 +167,22 @@ def _en(row: dict, key: str = "U") -> float:
 
 
 def table(rows: list[dict], key: str = "U") -> list[str]:
-    out = ["| result | n | no U stated | fraction |E_n| ≤ 1 | median U/|error| | median |error| "
-           "| median U |", "|---|---:|---:|---:|---:|---:|---:|"]
+    out = ["| result | n | no U stated | fraction |E_n| ≤ 1 | median U/|error| (U stated) "
+           "| median |error| | median U |", "|---|---:|---:|---:|---:|---:|---:|"]
     kinds = sorted({r["type"] for r in rows})
-    for kind in [*kinds, "all"]:
-        sel = [r for r in rows if (kind == "all" or r["type"] == kind) and key in r]
+    answered = "all, abstentions left out"
+    for kind in [*kinds, "all", answered]:
+        sel = [r for r in rows if (kind in ("all", answered) or r["type"] == kind) and key in r
+               and not (kind == answered and "abstained" in r["type"])]
         if not sel:
             continue
         en = np.array([_en(r, key) for r in sel])  # no U stated: a miss
-        ratio = np.array([r[key] / max(abs(r["error"]), 1e-12) for r in sel])
-        unit = sel[0]["unit"] if kind != "all" else ""
-        err = np.median([abs(r["error"]) for r in sel])
-        u = np.median([r[key] for r in sel])
+        # over the results that state a U (an abstention's ratio would pull the median down)
+        ratio = np.array([r[key] / max(abs(r["error"]), 1e-12) for r in sel if r[key]]
+                         or [np.nan])
+        unit = sel[0]["unit"] if kind not in ("all", answered) else ""
+        err = np.nanmedian([abs(r["error"]) for r in sel])
+        u = np.median([r[key] for r in sel if r[key]] or [np.nan])
         missing = sum(1 for r in sel if not r[key])
         out.append(f"| {kind} | {len(sel)} | {missing} | {np.mean(en <= 1.0):.2f} | "
                    f"{np.median(ratio):.2f} | "
@@ -188,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="write every result here")
     parser.add_argument("--card-frames", type=int, default=1,
                         help="frames per card scene (the budget's repeatability needs >= 2)")
+    parser.add_argument("--sheet-frames", type=int, default=1,
+                        help="frames per inclined-sheet shot (the bundled recipe takes 1)")
     parser.add_argument("--only", choices=("cards", "sweep", "sheet"), help="one kind of run")
     args = parser.parse_args(argv)
     plan: list[tuple[str, str, str]] = []
@@ -205,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                      sweep_recipe(texture, step, count=4)))
     for seed, angle, flush in sheet_runs:
         plan.append(("sheet", f"sheet{'-flush' if flush else ''}-seed{seed}-{angle:.0f}deg",
-                     sheet_recipe(seed, angle, flush)))
+                     sheet_recipe(seed, angle, flush, args.sheet_frames)))
     if args.only:
         plan = [p for p in plan if p[0] == args.only]
     rows: list[dict] = []
@@ -221,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
             worst = max((_en(r) for r in new), default=float("nan"))
             print(f"[{number}/{len(plan)}] {label}: {len(new)} results, worst |E_n| "
                   f"{worst:.2f}, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    print(f"{len(plan)} virtual-rig runs ({args.card_frames} frame(s) per card scene), "
+    print(f"{len(plan)} virtual-rig runs ({args.card_frames} frame(s) per card scene, "
+          f"{args.sheet_frames} per sheet shot), "
           f"{len(rows)} results, "
           f"{time.perf_counter() - started:.0f} s\n")
     print("\n".join(table(rows)))

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 import inspection.analysis.budget as gum
+from inspection.analysis.sweep_budget import judge_sweep
 from inspection.recipe import Criterion
 from runformat import finite_or_none as _f
 
@@ -22,8 +23,10 @@ STATEMENT = (
     "Each result carries a budget (JCGM 100, GUM). A plane's depth: the spatially correlated "
     "per-pixel noise of its region (σ of the plane's residuals over √n_eff, n_eff the smaller "
     "of the autocorrelation's and the block means' estimate), the plane model's misfit beyond "
-    "the noise (a quadratic surface against the plane), the trimming threshold's effect, for "
-    "fused depth the fused plane against the stereo plane, the repeatability across frames, "
+    "the noise (a quadratic surface against the plane), the trimming threshold's effect, the "
+    "pull of the pixels within the matching reach of a found region's outline beyond the "
+    "noise, for fused depth the fused plane against the stereo plane, the repeatability "
+    "across frames, "
     "and the calibration (standard uncertainties of the baseline and the rectified focal length "
     "declared by the calibration file; depth scales with f·B). A sweep step's displacement: "
     "what does not cancel between the two steps (the spread of the regions' displacements and "
@@ -32,7 +35,8 @@ STATEMENT = (
     "the line. U = k·u_c with k = 2, or Student's t for the Welch–Satterthwaite degrees of "
     "freedom where a type-A component rests on few; components are taken as uncorrelated. "
     "Flatness is judged only where the region's per-pixel noise alone would read below the "
-    "limit."
+    "limit. A region without stereo support (the prior alone) or with too few pixels to "
+    "evaluate its noise is not measured: no value with a U is stated for it."
 )
 
 
@@ -48,12 +52,23 @@ def depth_budget(region: dict[str, Any], cal: dict[str, Any], *,
                          "not in U (the common-mode noise of a region shows only across frames; "
                          "capture 3 or more)"]
     b = gum.combine(quantity, depth, "mm", comps + cal_comps, warnings_=warns)
+    b["measured"] = True
+    why = None
     if any(c["name"].startswith("measurement method") and c["u"] is None for c in comps):
-        # the fused depth rests on the monocular prior alone: no U can be stated
+        # the fused depth rests on the monocular prior alone: no measurement, no U; abstain
         b["warnings"].append("fused depth without stereo support in this region: the monocular "
-                             "prior's error cannot be evaluated, no U is stated")
-        b.update({"U": None, "u_c_partial": b["u_c"], "u_c": None,
-                  "text": gum.format_measurement(depth, None, "mm") + " (U not evaluable)"})
+                             "prior's error cannot be evaluated, no U is stated and the depth "
+                             "is not reported as measured")
+        why = "no stereo support; the prior alone reads {}"
+    elif depth is not None and comps[0]["u"] is None:
+        b["warnings"].append(f"{region.get('n_px')} px in the region: too few to evaluate its "
+                             f"per-pixel noise, no U is stated and the depth is not reported "
+                             f"as measured")
+        why = f"{region.get('n_px')} px, too few to evaluate the noise; the fit reads {{}}"
+    if why is not None:
+        reads = gum.format_measurement(depth, None, "mm")
+        b.update({"U": None, "u_c_partial": b["u_c"], "u_c": None, "measured": False,
+                  "text": f"not measured ({why.format(reads)})"})
     return b
 
 
@@ -72,7 +87,12 @@ def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> li
         u = noise / math.sqrt(n_eff)
         note = (f"σ = {noise:.3g} µm per pixel over {region.get('n_px')} px, correlation area "
                 f"{region.get('corr_area_px') or 1:.3g} px → n_eff = {n_eff:.0f}; u = σ/√n_eff")
-        if s_um is not None:
+        if s_um is not None and region.get("u_pattern_um") is not None:
+            u = float(region["u_pattern_um"])
+            note += (f" = {region.get('u_single_um', 0.0):.3g} µm on one frame, of it the "
+                     f"part the same on every frame (the frames' mean residual map): "
+                     f"{u:.3g} µm; the rest is in the repeatability")
+        elif s_um is not None:
             note += f" = {u:.3g} µm, less the frame-to-frame part s = {s_um:.3g} µm"
             u = math.sqrt(max(u * u - s_um * s_um, 0.0))
         comps.append(gum.component("per-pixel noise, spatially correlated", scale * u,
@@ -94,6 +114,9 @@ def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> li
             "trimming of outliers", scale * trim / math.sqrt(3.0), unit=unit, kind="B",
             note=f"centre depth moves {trim:.3g} µm with the trimming threshold ×0.75 / ×1.5; "
                  f"rectangular"))
+    if region.get("edge_sensitivity_um") is not None:
+        comps.append(_edge_component(region, frames=max(len(frames), 1), unit=unit,
+                                     scale=scale))
     if "stereo_share" in region:  # measured on the fused depth: the method's own component
         comps.append(_method_component(region, unit=unit, scale=scale))
     if s_um is not None:
@@ -106,6 +129,31 @@ def _region_components(region: dict[str, Any], *, unit: str, scale: float) -> li
                                    note="one frame: not evaluated (the per-pixel noise "
                                         "includes that frame's noise)"))
     return comps
+
+
+def _edge_component(region: dict[str, Any], *, frames: int, unit: str,
+                    scale: float) -> dict[str, Any]:
+    """The edge pixels' pull on the depth beyond what the noise explains, rectangular.
+
+    ``edge_sensitivity_um`` is Δ, how far the depth moves without the pixels within the
+    matching reach of the outline (the plane's tilt kept; ``sensitivity.edge_sensitivity``),
+    averaged over the F frames. The noise alone gives Δ a spread
+    ``s_Δ = u₁·√((1/kept − 1)/F)`` (``u₁ = σ/√n_eff``, one frame); the excess
+    ``√max(Δ² − s_Δ², 0)`` is the half-width of a rectangular distribution (``/√3``).
+    """
+    delta = float(region["edge_sensitivity_um"])
+    kept = float(region.get("edge_kept") or 1.0)
+    noise, n_eff = region.get("noise_um"), region.get("n_eff")
+    u1 = noise / math.sqrt(n_eff) if noise is not None and n_eff else 0.0
+    s_delta = u1 * math.sqrt(max(1.0 / max(kept, 1e-6) - 1.0, 0.0) / frames)
+    excess = math.sqrt(max(delta * delta - s_delta * s_delta, 0.0))
+    return gum.component(
+        "edge pixels (outline within the matching reach)", scale * excess / math.sqrt(3.0),
+        unit=unit, kind="B",
+        note=f"the depth moves Δ = {delta:+.3g} µm without the pixels within "
+             f"{region.get('edge_erode_px', '-')} px of the outline ({100 * kept:.0f} % kept, "
+             f"tilt kept, mean of {frames} frame(s)); {s_delta:.3g} µm of it expected from "
+             f"the noise; the excess rectangular")
 
 
 #: the least share of a region's pixels with a stereo depth for the fused-vs-stereo comparison
@@ -149,7 +197,8 @@ def judge_cards(cards: list[dict[str, Any]], regions: list[dict[str, Any]],
         card["error_text"] = gum.format_measurement(card["error_mm"], b["U"], "mm")
         card["error_pct_text"] = gum.format_measurement(card["error_pct"], card["u_pct"], "%")
         margin = card["tolerance_pct"] - abs(card["error_pct"])
-        card["status"] = gum.decide(margin, card["u_pct"], rule)
+        card["status"] = (gum.decide(margin, card["u_pct"], rule) if b["measured"]
+                          else gum.NOT_MEASURABLE)
         for key in ("noise_um", "n_eff"):
             card[key] = region.get(key)
 
@@ -165,7 +214,8 @@ def noise_ptv_um(noise_um: float | None, n_eff: float | None) -> float | None:
 def plane_entry(region: dict[str, Any], cal: dict[str, Any]) -> dict[str, Any]:
     """Budget, per-pixel noise and the noise's own peak-to-valley of a plane (for ``planes``)."""
     b = depth_budget(region, cal)
-    return {"budget": b, "depth_text": b["text"], "noise_um": region.get("noise_um"),
+    return {"budget": b, "depth_text": b["text"], "measured": b["measured"],
+            "noise_um": region.get("noise_um"),
             "n_eff": region.get("n_eff"),
             "noise_ptv_um": noise_ptv_um(region.get("noise_um"), region.get("n_eff"))}
 
@@ -182,129 +232,6 @@ def flatness_status(ptv_um: float | None, noise_ptv: float | None, limit_um: flo
                                     f"{noise_ptv:.3g} µm peak-to-valley, limit {limit_um:g} µm")
     return gum.decide(limit_um - ptv_um, noise_ptv, rule), (
         f"U = the noise's own peak-to-valley, {noise_ptv:.3g} µm")
-
-
-# --- the sweep ------------------------------------------------------------------------------
-def judge_sweep(response: dict[str, Any], steps: list[dict[str, Any]], cal: dict[str, Any],
-                actuator: str | None) -> None:
-    """Budgets of each step's displacement and of the slope, into ``response`` (in place).
-
-    A displacement is the mean over the R regions of each region's change from the reference
-    step. The regions' fixed errors (the noise pattern of their texture, the plane misfit,
-    the trimming) are the same at both steps and cancel; what does not cancel shows as the
-    spread of the regions' displacements (type A, ``s/√R``, R − 1 degrees of freedom) and as
-    the frame-to-frame repeatability of the regions' mean at both steps.
-    """
-    frames = max(len(r.get("frame_depths_mm") or [1]) for s in steps for r in s["regions"])
-    names = [r["region"] for r in steps[0].get("regions", [])]
-    repeat_u = []
-    for entry in steps:
-        by_name = {r["region"]: r for r in entry.get("regions", [])}
-        per_frame = [by_name[n].get("frame_depths_mm") or [] for n in names if n in by_name]
-        usable = [f for f in per_frame if len(f) == frames and None not in f]
-        if frames > 1 and len(usable) > 0:
-            means = np.mean(np.array(usable, dtype=np.float64), axis=0) * 1000.0
-            repeat_u.append(float(np.std(means, ddof=1)) / math.sqrt(frames))
-        else:
-            repeat_u.append(None)
-    # each region's own frame-to-frame variance (pooled): it is in the spread of the regions'
-    # displacements and, averaged over the regions, in the repeatability of their mean
-    region_var = [float(np.var(f, ddof=1)) * 1e6 for entry in steps for r in entry["regions"]
-                  if len(f := [d for d in r.get("frame_depths_mm") or [] if d is not None]) > 1]
-    s_region2 = float(np.mean(region_var)) if region_var else 0.0
-    # the repeatability is the instrument's: pooled over the steps, N·(F − 1) degrees of freedom
-    known = [u for u in repeat_u if u is not None]
-    pooled = float(np.sqrt(np.mean(np.square(known)))) if known else None
-    rep_dof = len(known) * (frames - 1) if known else None
-    repeat_u = [pooled] * len(repeat_u)
-    spread_u: list[float | None] = []
-    rep_note = (f"the regions' mean, s/√F pooled over {len(known)} steps" if pooled is not None
-                else "one frame per step: not evaluated")
-    for k, step in enumerate(response["steps"]):
-        n = step.get("n_regions") or 0
-        spread = step.get("std_um")
-        spread_u.append(math.sqrt(max(spread ** 2 / n - 2.0 * s_region2 / (frames * n), 0.0))
-                        if spread is not None and n > 1 and k else None)
-        if k == 0 or step.get("measured_um") is None:
-            step["budget"] = None
-            step["text"] = "reference"
-            continue
-        comps = [
-            gum.component("spread of the regions' displacements", spread_u[k], unit="um",
-                          dof=max(n - 1, 1),
-                          note=f"s = {spread:.3g} µm over R = {n} regions; u = s/√R (the "
-                               f"regions' fixed errors cancel in a displacement; what does "
-                               f"not cancel spreads them), less the regions' own "
-                               f"frame-to-frame part 2·{math.sqrt(s_region2):.3g}²/(F·R) µm², "
-                               f"counted in the repeatability" if spread is not None else ""),
-            gum.component("repeatability across frames, this step", repeat_u[k], unit="um",
-                          dof=rep_dof, note=rep_note),
-            gum.component("repeatability across frames, reference step", repeat_u[0],
-                          unit="um", c=-1.0, dof=rep_dof, note=rep_note),
-        ]
-        cal_comps, warns = gum.calibration_components(step["measured_um"], "um", cal)
-        b = gum.combine(f"displacement of step {k}", step["measured_um"], "um",
-                        comps + cal_comps, warnings_=warns)
-        step["budget"] = b
-        step["u_um"] = b["U"]
-        step["text"] = b["text"]
-    fit = response["fit"]
-    if fit.get("slope") is None:
-        return
-    x = np.array([s["commanded_um"] for s in response["steps"]], dtype=np.float64)
-    ok = np.array([s["measured_um"] is not None for s in response["steps"]])
-    w = np.zeros_like(x)
-    xs = x[ok]
-    w[ok] = (xs - xs.mean()) / np.sum((xs - xs.mean()) ** 2)
-    norm = float(np.sqrt(np.sum(w ** 2)))
-    spread = np.array([u or 0.0 for u in spread_u])
-    rep = np.array([u or 0.0 for u in repeat_u])
-
-    def weighted(u: np.ndarray) -> float:
-        return float(np.sqrt(np.sum((w * u) ** 2)) / norm) if norm > 0 else 0.0
-
-    slope = float(fit["slope"])
-    n_regions = max(int(response.get("regions") or 2), 2)
-    comps = [
-        gum.component("spread of the regions' displacements (per step, weighted RMS)",
-                      weighted(spread), unit="um", c=norm, dof=n_regions - 1,
-                      note="sensitivity √Σw², w = least-squares weights of the slope (the "
-                           "reference step cancels: Σw = 0)"),
-        gum.component("repeatability across frames (per step)",
-                      weighted(rep) if pooled is not None else None, unit="um", c=norm,
-                      dof=rep_dof, note=rep_note),
-    ]
-    explained = math.sqrt(sum(c["contribution"] ** 2 for c in comps
-                              if c["contribution"] is not None))
-    fit_se = (fit.setdefault("slope_u_fit", fit.get("slope_u")) or 0.0) / 2.0
-    excess = math.sqrt(max(fit_se ** 2 - explained ** 2, 0.0))
-    comps.append(gum.component(
-        "scatter about the line beyond the above (type A)", excess, unit="1",
-        dof=max(int(ok.sum()) - 2, 1),
-        note=f"the fit's own standard error {fit_se:.2g} (n − 2 = {int(ok.sum()) - 2} degrees of "
-             f"freedom) less what the components above explain"))
-    cal_comps, warns = gum.calibration_components(slope, "1", cal)
-    comps += cal_comps
-    spec = gum.stage_spec(actuator)
-    if spec is None:
-        warns.append(f"no declared specification for actuator {actuator!r}: the stage's "
-                     f"uncertainty is not included")
-        comps.append(gum.component("stage position", None, unit="um", kind="B",
-                                   note="actuator specification not declared"))
-    else:
-        u_q, u_r = gum.stage_position_u_um(spec)
-        comps += [
-            gum.component("stage: encoder quantisation", u_q, unit="um", c=slope * norm,
-                          kind="B", note=f"one count {1000.0 / spec['counts_per_mm']:.4g} µm, "
-                                         f"u = q/√12 per position"),
-            gum.component("stage: bidirectional repeatability", u_r, unit="um", c=slope * norm,
-                          kind="B", note=f"{spec['source']}; rectangular, u = a/√3 per "
-                                         f"position"),
-        ]
-    b = gum.combine("step response slope", slope, "1", comps, warnings_=warns)
-    response["slope_budget"] = b
-    fit["slope_u"] = b["U"]
-    fit["slope_text"] = b["text"]
 
 
 # --- criteria -------------------------------------------------------------------------------

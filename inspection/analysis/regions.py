@@ -14,7 +14,16 @@ import numpy as np
 
 from inspection.analysis.budget import region_noise
 from inspection.analysis.edges import trim_occluding_edges
-from inspection.analysis.fitting import find_layers, find_planes, trimmed_plane_fit
+from inspection.analysis.fitting import find_layers, find_planes
+from inspection.analysis.sensitivity import (
+    EDGE_ERODE_PX,
+    edge_sensitivity,
+    on_centre_ray,
+    safe_fit,
+    stereo_reference,
+    trim_sensitivity,
+    used_pixels,
+)
 from inspection.errors import RunError
 from inspection.recipe import CardSpec, GridSpec, ShotSpec
 
@@ -168,7 +177,7 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 row["mask_array"] = where
         else:
             row["bbox_px"] = [int(v) for v in where]
-        fits = [_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
+        fits = [safe_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
         good = [f for f in fits if f is not None]
         if not good:
             row.update(_empty_fit())
@@ -189,10 +198,12 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 **noise_summary(good),
             })
         if good and trim_sigma > 0:
-            row["trim_sensitivity_um"] = _trim_sensitivity(maps, fits, where, P1, robust,
+            row["trim_sensitivity_um"] = trim_sensitivity(maps, fits, where, P1, robust,
                                                            trim_sigma)
+        if good and isinstance(where, np.ndarray):
+            row.update(edge_sensitivity(maps, fits, where, P1, robust, trim_sigma))
         if reference_maps is not None and good:
-            row.update(_reference(reference_maps, where, P1, robust, trim_sigma, good[0]))
+            row.update(stereo_reference(reference_maps, where, P1, robust, trim_sigma, good[0]))
         if truth_depth is not None:
             truth_where = where
             named = [i for i, n in (truth_names or {}).items() if n == region.get("label")]
@@ -201,13 +212,13 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                                                                                named)
             elif truth_labels is not None and isinstance(where, np.ndarray):
                 truth_where = _majority(where, truth_labels)
-            fit = _fit(np.asarray(truth_depth, dtype=np.float32), truth_where, P1, False, 0.0)
+            fit = safe_fit(np.asarray(truth_depth, dtype=np.float32), truth_where, P1, False, 0.0)
             row["truth_depth_mm"] = float(fit.center_depth_mm) if fit is not None else None
-            if good and not named:  # a found plane: the true surface of the whole region
-                fit = _fit(np.asarray(truth_depth, dtype=np.float32), where, P1, robust,
-                           trim_sigma)
+            if good and not named:  # a found plane: the true surface on the pixels it used
+                fit = safe_fit(np.asarray(truth_depth, dtype=np.float32),
+                           used_pixels(good[0], where, truth_depth.shape), P1, False, 0.0)
             if fit is not None and good:  # the true plane on the measured plane's centre ray
-                row["truth_at_centre_mm"] = _on_centre_ray(fit, good[0], where, P1)
+                row["truth_at_centre_mm"] = on_centre_ray(fit, good[0], where, P1)
         rows.append(row)
     return rows
 
@@ -222,7 +233,8 @@ def noise_summary(fits: list[Any]) -> dict[str, Any]:
     stats = [s for s in (region_noise(f.residual_um) for f in fits) if s is not None]
     if not stats:
         return {"noise_um": None, "n_eff": None, "corr_area_px": None, "misfit_um": None}
-    return {"noise_um": float(np.sqrt(np.mean([s["noise_um"] ** 2 for s in stats]))),
+    return {**_fixed_pattern(fits, stats),
+            "noise_um": float(np.sqrt(np.mean([s["noise_um"] ** 2 for s in stats]))),
             "n_eff": float(np.mean([s["n_eff"] for s in stats])),
             "corr_area_px": float(np.mean([s["corr_area_px"] for s in stats])),
             "corr_length_px": float(np.mean([s["corr_length_px"] for s in stats])),
@@ -230,82 +242,30 @@ def noise_summary(fits: list[Any]) -> dict[str, Any]:
             "misfit_sd_um": float(np.sqrt(np.mean([s["misfit_sd_um"] ** 2 for s in stats])))}
 
 
-def _on_centre_ray(truth_fit: Any, fit: Any, where: Any, P1: np.ndarray) -> float | None:
-    """Depth of the truth's plane on the viewing ray through the measured fit's centre pixel.
+def _fixed_pattern(fits: list[Any], stats: list[dict[str, Any]]) -> dict[str, Any]:
+    """The part of the noise of a region's mean that is the same on every frame, µm.
 
-    The plane coefficients are in camera coordinates (``Z = c0 + c1·X + c2·Y``, whatever the
-    crop); the centre pixel is in the crop of ``where`` (``crop_to_region``).
+    One frame's residuals give ``u₁ = σ/√n_eff``, the uncertainty of the region's mean from
+    its spatial noise, of which a part ``u_p`` is the same on every frame (the texture's
+    pattern) and a part ``u_v`` is new on each. The mean residual map over the F frames gives
+    ``u_m² = u_p² + u_v²/F`` and one frame ``u₁² = u_p² + u_v²``, so
+    ``u_p² = (F·u_m² − u₁²)/(F − 1)``. The whole-region offset that moves from frame to frame
+    is not in any residual map (each frame's plane takes it out): the repeatability across
+    frames holds it, and ``u_v`` with it. Empty with one frame.
     """
-    from inspection.analysis.fitting import crop_to_region
-
-    _, _, shifted = crop_to_region(_shape_probe(where), where, P1)
-    u, v = fit.center_px
-    a = (u - shifted[0, 2]) / shifted[0, 0]
-    b = (v - shifted[1, 2]) / shifted[1, 1]
-    c0, c1, c2 = truth_fit.coefficients
-    denominator = 1.0 - c1 * a - c2 * b
-    return float(c0 / denominator) if abs(denominator) > 1e-9 else None
-
-
-#: the trimming thresholds the centre depth's sensitivity is taken between (× trim_sigma)
-TRIM_FACTORS = (0.75, 1.5)
-
-
-def _trim_sensitivity(maps: list[np.ndarray], fits: list[Any], where: Any, P1: np.ndarray,
-                      robust: bool, trim_sigma: float) -> float | None:
-    """How far the centre depth moves when the trimming threshold changes, µm.
-
-    The largest |change| of the first measured frame's centre depth, on the same centre ray,
-    when ``trim_sigma`` is scaled by each of :data:`TRIM_FACTORS` (the threshold is a choice;
-    with a one-sided tail of mismatches the trimmed plane's position depends on it).
-    """
-    for depth, fit in zip(maps, fits, strict=True):
-        if fit is None:
-            continue
-        moves = []
-        for factor in TRIM_FACTORS:
-            other = _fit(depth, where, P1, robust, trim_sigma * factor)
-            if other is not None:
-                value = _on_centre_ray(other, fit, where, P1)
-                if value is not None:
-                    moves.append(abs(value - float(fit.center_depth_mm)) * 1000.0)
-        return max(moves) if moves else None
-    return None
-
-
-def _reference(maps: list[np.ndarray], where: Any, P1: np.ndarray, robust: bool,
-               trim_sigma: float, fit: Any) -> dict[str, Any]:
-    """The stereo plane of a region on the measured plane's centre ray, and its pixel share."""
-    from ocfn.measure import region_mask
-
-    inside = region_mask(maps[0].shape, where)
-    share = float(np.isfinite(maps[0][inside]).mean()) if inside.any() else 0.0
-    depths = []
-    for depth in maps:
-        ref = _fit(depth, where, P1, robust, trim_sigma)
-        if ref is not None:
-            value = _on_centre_ray(ref, fit, where, P1)
-            if value is not None:
-                depths.append(value)
-    return {"stereo_depth_mm": float(np.mean(depths)) if depths else None,
-            "stereo_share": share}
-
-
-def _shape_probe(where: Any) -> np.ndarray:
-    """An array as large as ``where`` needs (crop_to_region only reads its shape for boxes)."""
-    if isinstance(where, np.ndarray):
-        return np.zeros(where.shape, dtype=np.float32)
-    x, y, w, h = (int(round(float(v))) for v in where)
-    return np.zeros((y + h, x + w), dtype=np.float32)
-
-
-def _fit(depth, where, P1, robust, trim_sigma):
-    from ocfn.errors import OcfnError
-
-    try:
-        return trimmed_plane_fit(depth, where, P1=P1, robust=robust, trim_sigma=trim_sigma)
-    except (OcfnError, ValueError):
-        return None
+    shapes = {f.residual_um.shape for f in fits}
+    if len(fits) < 2 or len(shapes) != 1 or len(stats) != len(fits):
+        return {}
+    stack = np.stack([f.residual_um for f in fits])
+    mean = np.where(np.isfinite(stack).all(axis=0), stack.mean(axis=0), np.nan)
+    pooled = region_noise(mean)
+    if pooled is None:
+        return {}
+    F = len(fits)
+    u1 = float(np.mean([s["noise_um"] ** 2 / s["n_eff"] for s in stats]))
+    um = pooled["noise_um"] ** 2 / pooled["n_eff"]
+    return {"u_pattern_um": float(np.sqrt(max((F * um - u1) / (F - 1), 0.0))),
+            "u_single_um": float(np.sqrt(u1))}
 
 
 def _empty_fit() -> dict[str, Any]:
@@ -334,4 +294,5 @@ def _get(obj: Any, name: str) -> Any:
     return obj[name] if isinstance(obj, dict) else getattr(obj, name)
 
 
-__all__ = ["fit_regions", "grid_regions", "shot_regions", "target_box"]
+__all__ = ["EDGE_ERODE_PX", "fit_regions", "grid_regions", "shot_regions", "target_box",
+           "used_pixels"]
