@@ -17,11 +17,13 @@ Borders are reflected (``cv2.BORDER_REFLECT``: ``cba|abc``, SciPy's ``mode="refl
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
 __all__ = ["BASIS", "POLE", "PREFILTER", "coefficients", "coefficients_into", "evaluate",
-           "prefiltered"]
+           "prefiltered", "row_coordinates"]
 
 #: pole of the cubic B-spline's prefilter
 POLE = float(np.sqrt(3.0) - 2.0)
@@ -118,3 +120,12 @@ def evaluate(coeffs: list[np.ndarray], n: np.ndarray, f: np.ndarray, rows: np.nd
     slope *= f
     slope += a1
     return value, slope
+
+
+@lru_cache(maxsize=4)
+def row_coordinates(h: int, w: int) -> np.ndarray:
+    """The row coordinate of every pixel of an ``h × w`` image, float32 (read-only, cached per
+    size): the ``rows`` of :func:`evaluate` and the y map of ``cv2.remap`` along x."""
+    rows = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
+    rows.setflags(write=False)
+    return rows

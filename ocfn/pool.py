@@ -4,16 +4,23 @@ OpenCV's filters and NumPy's element-wise operations release the GIL but most ru
 so :mod:`ocfn.refine` and :mod:`ocfn.verify` cut an image into strips of rows and run the strips
 on one pool of threads (one per core, at most 8). A window sum on a strip computed with half a
 window of extra rows either side (:func:`halo`) is exactly the whole image's on the strip's own
-rows, so results do not depend on the strip height.
+rows, so results do not depend on the strip height. Each worker thread keeps its own scratch
+buffers (:func:`scratch`) between strips.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 
-__all__ = ["halo", "shared_pool", "strips"]
+import numpy as np
+from numpy.typing import DTypeLike
+
+__all__ = ["halo", "scratch", "shared_pool", "strips"]
+
+_local = threading.local()
 
 
 @lru_cache(maxsize=1)
@@ -41,3 +48,22 @@ def halo(strip: tuple[int, int], height: int, half: int) -> tuple[int, int, int,
     r0, r1 = strip
     a0, a1 = max(0, r0 - half), min(height, r1 + half)
     return a0, a1, r0 - a0, r1 - a0
+
+
+def scratch(name: str, shape: tuple[int, ...], dtype: DTypeLike = np.float32) -> np.ndarray:
+    """A per-thread buffer, reused between strips (contents undefined).
+
+    Fresh large arrays cost page faults that, for strip-sized temporaries, take longer than the
+    filters that fill them. A buffer is valid until the same thread asks for the same ``name``,
+    ``shape`` and ``dtype`` again.
+    """
+    buffers = getattr(_local, "buffers", None)
+    if buffers is None:
+        buffers = _local.buffers = {}
+    key = (name, shape, np.dtype(dtype).str)
+    buf = buffers.get(key)
+    if buf is None:
+        if len(buffers) > 256:  # many sizes seen (strips of other images): start again
+            buffers.clear()
+        buf = buffers[key] = np.empty(shape, dtype)
+    return buf

@@ -32,14 +32,13 @@ Measured on the virtual rig in ``docs/pipeline.md``.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import cv2
 import numpy as np
 
+from ocfn.bspline import row_coordinates
 from ocfn.errors import FrameError
-from ocfn.pool import shared_pool
-from ocfn.refine import prefilter_pair
+from ocfn.pool import halo, shared_pool, strips
+from ocfn.refine.prefilter import prefilter_pair
 
 __all__ = ["VerifyParams", "distinct_matches", "match_ratio"]
 
@@ -94,14 +93,6 @@ class VerifyParams:
 
     def __hash__(self) -> int:
         return hash(repr(self))
-
-
-@lru_cache(maxsize=4)
-def _rows(h: int, w: int) -> np.ndarray:
-    """The row coordinate of every pixel, float32 (read-only, cached per size)."""
-    rows = np.ascontiguousarray(np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)))
-    rows.setflags(write=False)
-    return rows
 
 
 def _shift_columns(image: np.ndarray, shift: int) -> np.ndarray:
@@ -164,7 +155,7 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     unknown = ~valid
     if unknown.any():
         base[unknown] = np.broadcast_to(xs, (h, w))[unknown] - np.nan_to_num(disparity[unknown])
-    ys = _rows(h, w)
+    ys = row_coordinates(h, w)
     win = (params.window, params.window)
     half = params.window // 2
     shifts = [0] + [s for k in params.shifts_px for s in (k, -k)]
@@ -181,7 +172,7 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         # the window sums of the strip's own rows are exactly those of the whole image (the
         # image border is reflected only where the strip touches it). Strips run on all cores.
         r0, r1 = rows
-        a0, a1 = max(0, r0 - half), min(h, r1 + half)
+        a0, a1, o0, o1 = halo(rows, h, half)
         costs = []
         for shifted in moved:
             warped = cv2.remap(shifted, base[a0:a1], ys[a0:a1], cv2.INTER_LINEAR,
@@ -189,7 +180,7 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
             warped -= L[a0:a1]
             warped *= warped
             box = cv2.boxFilter(warped, -1, win, normalize=True, borderType=cv2.BORDER_REFLECT)
-            costs.append(box[r0 - a0:r1 - a0])
+            costs.append(box[o0:o1])
         own, nearest, *others = costs
         for c in others:
             np.minimum(nearest, c, out=nearest)
@@ -197,7 +188,7 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         textured &= valid[r0:r1]
         np.divide(own, nearest, out=ratio[r0:r1], where=textured)
 
-    list(pool.map(strip, [(r, min(r + _STRIP, h)) for r in range(0, h, _STRIP)]))
+    list(pool.map(strip, strips(h, _STRIP)))
     return ratio
 
 

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ocfn.bspline import coefficients as bspline_coefficients
 from ocfn.errors import FrameError
-from ocfn.refine import RefineParams, bspline_coefficients, refine_disparity
+from ocfn.refine import RefineParams, refine_disparity
 from ocfn.stereo import DisparityRange, compute_disparity
 from tests.ocfn.synthetic import band_limited_texture
 
@@ -151,7 +152,7 @@ def test_rejected_pixels_do_not_bias_region_means_by_default(rng):
 def test_result_does_not_depend_on_the_row_strips(rng, monkeypatch, params):
     # The work runs per strip of rows with half a window either side: a strip height that
     # puts strip borders inside every window, and a single strip, must agree to rounding.
-    import ocfn.refine as refine
+    import ocfn.refine.driver as refine
 
     yy = np.mgrid[:90, :150][0]
     truth = (20.3 + 0.02 * yy).astype(np.float32)  # a slope along y crosses the strip borders
@@ -271,7 +272,7 @@ def test_plane_only_where_used_changes_nothing(rng, monkeypatch, strip):
     # for their centre value, the shifted windows' centres for their slopes); on every
     # pixel, as a plain whole-strip computation does, the disparities are the same, bit
     # for bit: a slant, a step with an occluded strip and image borders in one scene.
-    import ocfn.refine as refine
+    import ocfn.refine.driver as refine
 
     h, w = 96, 200
 

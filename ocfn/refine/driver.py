@@ -1,0 +1,363 @@
+"""The refinement's driver: :func:`refine_disparity` and the named state of one run.
+
+A run (:class:`_Refinement`) holds the pre-filtered views, the start disparities and the
+per-pixel buffers; its steps each fill the buffers on one strip of rows (``_STRIP`` rows, on
+the shared pool of :mod:`ocfn.pool`): the spline of the right view (``splines``), the start's
+spread (``spread_of``), then per Gauss-Newton pass the per-pixel terms (``terms``), the robust
+weights (``weigh``) and the window fit (``update``), and last the acceptance tests
+(``finish``) and the shifted windows at depth edges (``shifted``).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import cv2
+import numpy as np
+
+from ocfn import bspline
+from ocfn.errors import FrameError
+from ocfn.pool import halo, scratch, shared_pool, strips
+from ocfn.refine.edges import evaluate_at, plane_needed, shifted_windows, start_spread
+from ocfn.refine.moments import WindowMoments, compact_plane, solve_plane, window_sum
+from ocfn.refine.params import RefineParams
+from ocfn.refine.prefilter import prepare
+
+__all__ = ["refine_disparity"]
+
+log = logging.getLogger(__name__)
+
+_STRIP = 64  # rows per work item: a strip's temporaries stay in cache
+_TUKEY_FLOOR = 0.25  # least Tukey constant, as a fraction of the pre-filtered view's RMS
+_OCCLUDED = 0.25  # least mean Tukey weight of a 3x3 neighbourhood that matches something
+_COMPACT = True  # the affine model's plane only where it is used (False: on every pixel)
+_DERIV = np.array([[-0.5, 0, 0.5]], np.float32)  # (c[n+1] - c[n-1]) / 2
+_DEFAULTS = RefineParams()
+
+
+class _Refinement:
+    """One run of :func:`refine_disparity`: its inputs, buffers and steps (module docstring)."""
+
+    def __init__(self, L: np.ndarray, R: np.ndarray, disparity: np.ndarray,
+                 params: RefineParams) -> None:
+        h, w = L.shape
+        self.L, self.R, self.disparity, self.params = L, R, disparity, params
+        self.h, self.w = h, w
+        self.valid = np.isfinite(disparity)
+        self.pool = shared_pool()
+        self.strips = strips(h, _STRIP)
+        self.indices = range(len(self.strips))
+        self.half = params.window // 2
+        self.affine = params.model == "affine"
+        self.moments = WindowMoments(params.window)
+        # the right view's spline, the left view's gradient, the start and the estimate
+        self.coeffs = [np.empty((h, w), np.float32) for _ in range(4)]
+        self.grad_l = np.empty((h, w), np.float32)
+        self.grad_l2 = np.empty((h, w), np.float32)
+        self.d0 = np.empty((h, w), np.float32)
+        self.d = np.empty((h, w), np.float32)
+        self.mean = np.float32(0)
+        # the start's spread (max_spread): which pixels are refined, which need a plane
+        self.active = self.valid
+        self.spread: np.ndarray | None = None
+        self.planar: np.ndarray | None = None
+        self.edge: np.ndarray | None = None
+        self.needed: np.ndarray | None = None
+        self.ref_level = 0.0
+        # the terms of one pass, its robust weights and the accepted pixels
+        self.inside = np.empty((h, w), bool)
+        self.num = np.empty((h, w), np.float32)
+        self.gg = np.empty((h, w), np.float32)
+        self.ok = np.empty((h, w), bool)
+        self.slope_x = np.zeros((h, w), np.float32) if self.affine else None
+        self.slope_y = np.zeros((h, w), np.float32) if self.affine else None
+        self.resid = np.zeros((h, w), np.float32)
+        self.weight = np.ones((h, w), np.float32)
+        self.scale = 0.0
+        self.signal = 0.0
+        self.threshold = 0.0
+        self.busy: list[bool] = []
+        self.xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
+        self.ys = bspline.row_coordinates(h, w)
+
+    def span(self, index: int) -> tuple[int, int, int, int]:
+        """Strip ``index`` widened by half a window (:func:`ocfn.pool.halo`)."""
+        return halo(self.strips[index], self.h, self.half)
+
+    def box(self, image: np.ndarray, normalize: bool = False, tag: str = "box") -> np.ndarray:
+        return window_sum(image, self.params.window, tag, normalize)
+
+    # -- set-up -----------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Splines, the start's spread and where the last pass needs a plane."""
+        params, valid, h, w = self.params, self.valid, self.h, self.w
+        jobs = [self.pool.submit(self.splines, index) for index in self.indices]
+        self.mean = np.float32(self.disparity[valid].mean())  # as d0[valid], meanwhile
+        for job in jobs:
+            job.result()
+        if params.max_spread is not None:
+            self.active = np.empty((h, w), bool)
+            self.spread = np.empty((h, w), np.float32)
+            self.planar = np.zeros((h, w), bool)
+            self.edge = np.empty((h, w), bool) if self.affine else None
+            jobs = [self.pool.submit(self.spread_of, index) for index in self.indices]
+        self.ref_level = float(np.mean(self.grad_l[valid] ** 2))  # meanwhile
+        for job in jobs:
+            job.result()
+        planar, edge = self.planar, self.edge
+        if self.affine and planar is not None and edge is not None:
+            needed = self.needed = np.empty((h, w), bool)
+            list(self.pool.map(lambda rows: plane_needed(planar, edge, self.half, rows, needed),
+                               self.strips))
+        self.busy = [bool(self.active[r0:r1].any()) for r0, r1 in self.strips]
+        self.signal = float(np.sqrt(np.mean(np.square(self.L[::3, ::3], dtype=np.float64))))
+
+    def splines(self, index: int) -> None:
+        # Every filter here runs along x only, so a strip of rows is exactly the whole image's
+        # result on those rows; strips run on all cores (OpenCV's filters are single-threaded).
+        r0, r1 = self.strips[index]
+        bspline.coefficients_into(self.R[r0:r1], [a[r0:r1] for a in self.coeffs])
+        smooth = bspline.prefiltered(self.L[r0:r1])
+        # The left view's B-spline derivative at the pixel centres: (c[n+1] - c[n-1]) / 2.
+        g = self.grad_l[r0:r1]
+        cv2.filter2D(smooth, cv2.CV_32F, _DERIV, dst=g, borderType=cv2.BORDER_REFLECT)
+        np.multiply(g, g, out=self.grad_l2[r0:r1])
+        start = self.d0[r0:r1]
+        start[...] = self.disparity[r0:r1]
+        start[~self.valid[r0:r1]] = 0
+        self.d[r0:r1] = start
+
+    def spread_of(self, index: int) -> None:
+        assert self.spread is not None and self.planar is not None
+        a0, a1, o0, o1 = span = self.span(index)
+        r0, r1 = self.strips[index]
+        start_spread(self.moments, self.params, self.valid[a0:a1], self.d0[a0:a1], self.mean,
+                     span, self.spread[r0:r1], self.active[r0:r1], self.planar[r0:r1],
+                     None if self.edge is None else self.edge[r0:r1])
+
+    # -- Gauss-Newton passes ----------------------------------------------------------------
+
+    def terms(self, index: int) -> None:
+        # Per-pixel terms of the update for one strip of rows (cache-sized; strips run on
+        # all cores since NumPy and OpenCV release the GIL).
+        r0, r1 = self.strips[index]
+        if not self.busy[index]:  # no pixel to refine: the terms are zero (exactly as computed)
+            self.inside[r0:r1] = False
+            self.num[r0:r1] = 0
+            self.gg[r0:r1] = 0
+            return
+        ds = self.d[r0:r1]
+        shape = ds.shape
+        # x - d = (x - 1 - floor(d)) + (1 - frac(d)): the integer tap n and the fraction f
+        # in (0, 1], without forming x - d in float32 (which would round at ~1e-4 px).
+        whole = np.floor(ds, out=scratch("t-f", shape))
+        n = np.subtract(self.xs1, whole, out=scratch("t-n", shape))
+        f = whole
+        f += 1
+        f -= ds
+        ins = self.inside[r0:r1]
+        np.greater_equal(n, 1, out=ins)
+        ins &= n <= self.w - 3
+        ins &= self.active[r0:r1]
+        value, g2 = bspline.evaluate(self.coeffs, n, f, self.ys[r0:r1],
+                                     out=[scratch(f"t-a{j}", shape) for j in range(5)])
+        # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' + R'(x - d) = 2g
+        np.subtract(self.L[r0:r1], value, out=value)
+        g2 += self.grad_l[r0:r1]
+        g2 *= ins
+        np.abs(value, out=self.resid[r0:r1])
+        # target weight g^2 and weight x target g^2 (d - mean) - g r, times 4
+        np.multiply(g2, g2, out=self.gg[r0:r1])
+        value *= g2
+        value += value
+        out = self.num[r0:r1]
+        np.subtract(ds, self.mean, out=out)
+        out *= self.gg[r0:r1]
+        out -= value
+
+    def weigh(self, index: int) -> None:
+        # Robust (Tukey) weights of the pixels: a residual far above the image's noise is
+        # another surface (a depth edge, an occlusion), not a match. They decide which pixels
+        # match nothing; they do not weigh the fit (weights that depend on the residual make
+        # the estimate depend on the fractional disparity: a resolution sweep's slope came
+        # out 1.015 instead of 1.002 with them).
+        r0, r1 = self.strips[index]
+        if not self.busy[index]:
+            return
+        wt = self.weight[r0:r1]
+        np.multiply(self.resid[r0:r1], 1 / self.scale, out=wt)
+        np.multiply(wt, wt, out=wt)
+        np.subtract(1, wt, out=wt)
+        np.maximum(wt, 0, out=wt)
+        wt *= wt
+        np.copyto(wt, 1, where=~self.inside[r0:r1])  # only the refined pixels are weighed
+
+    def update(self, index: int, last: bool) -> float:
+        # d += clip(plane(centre) - d) where the window has a gradient; the largest move
+        r0, r1 = self.strips[index]
+        if not self.busy[index]:
+            self.ok[r0:r1] = False
+            return 0.0
+        a0, a1, o0, o1 = span = self.span(index)
+        half = max(self.half, 1)
+        if self.affine and last and self.needed is not None and _COMPACT:
+            assert self.slope_x is not None and self.slope_y is not None
+            assert self.planar is not None
+            step, has = compact_plane(self.moments, self.gg[a0:a1], self.num[a0:a1], span,
+                                      self.half, self.needed[r0:r1], self.inside[r0:r1],
+                                      self.planar[r0:r1], self.slope_x[r0:r1],
+                                      self.slope_y[r0:r1])
+        elif self.affine and last:  # the first passes fit a constant: as good a start
+            assert self.slope_x is not None and self.slope_y is not None
+            wm = [x[o0:o1] for x in self.moments.weights(self.gg[a0:a1])]
+            bm = [x[o0:o1] for x in self.moments.rhs(self.num[a0:a1])]
+            step, p1, p2, has = solve_plane(wm, bm, last)
+            if self.planar is not None:  # the constant fit (bm[0], normalised) where it fits
+                np.copyto(step, bm[0], where=~self.planar[r0:r1])
+            assert p1 is not None and p2 is not None
+            self.slope_x[r0:r1] = p1 * (1 / half)
+            self.slope_y[r0:r1] = p2 * (1 / half)
+        else:
+            step = self.box(self.num[a0:a1], tag="u-num")[o0:o1]
+            den = self.box(self.gg[a0:a1], tag="u-den")[o0:o1]
+            has = den > 0
+            step /= np.where(has, den, 1)
+        o = self.ok[r0:r1]
+        np.logical_and(has, self.inside[r0:r1], out=o)
+        step += self.mean
+        step -= self.d[r0:r1]
+        step *= o
+        np.clip(step, -self.params.max_change, self.params.max_change, out=step)
+        self.d[r0:r1] += step
+        return float(np.abs(step).max())
+
+    def noise_scale(self) -> float:
+        # Tukey's constant times the residuals' robust spread (MAD), on a subsample; at least
+        # _TUKEY_FLOOR of the view's RMS (on clean data the MAD is the interpolation's error
+        # alone and would call any slight model error another surface)
+        sub = self.resid[::4, ::4][self.inside[::4, ::4]]
+        if sub.size <= 100:
+            return 0.0
+        return max(4.685 * 1.4826 * float(np.median(sub)), _TUKEY_FLOOR * self.signal)
+
+    def one_pass(self, last: bool) -> float:
+        list(self.pool.map(self.terms, self.indices))
+        if self.params.robust:
+            self.scale = self.noise_scale()
+            if self.scale > 0:
+                list(self.pool.map(self.weigh, self.indices))
+        return max(self.pool.map(self.update, self.indices, [last] * len(self.strips)))
+
+    def iterate(self) -> int:
+        """The Gauss-Newton passes; returns how many ran."""
+        params = self.params
+        for it in range(params.iterations):
+            last = it == params.iterations - 1
+            if self.one_pass(last) < params.tol and not last:
+                if self.affine:  # one more pass for the plane and the shifted windows' slopes
+                    self.one_pass(True)
+                    return it + 2
+                return it + 1
+        return params.iterations
+
+    # -- acceptance -------------------------------------------------------------------------
+
+    def finish(self, index: int) -> None:
+        # textured windows, small moves
+        r0, r1 = self.strips[index]
+        a0, a1, o0, o1 = self.span(index)
+        o = self.ok[r0:r1]
+        o &= self.box(self.grad_l2[a0:a1], True)[o0:o1] >= self.threshold
+        o &= np.abs(self.d[r0:r1] - self.d0[r0:r1]) <= self.params.max_change
+        if self.params.robust and self.scale > 0:  # its neighbourhood matches nothing: occluded
+            o &= (cv2.blur(self.weight[a0:a1], (3, 3), borderType=cv2.BORDER_REFLECT)[o0:o1]
+                  >= _OCCLUDED)
+
+    def accept(self) -> None:
+        """The acceptance tests, then the shifted windows' planes at depth edges."""
+        self.grad_l2 *= self.inside
+        self.threshold = self.params.min_texture * self.ref_level
+        list(self.pool.map(self.finish, self.indices))
+        if not (self.affine and self.spread is not None):
+            return
+        assert self.edge is not None and self.slope_x is not None and self.slope_y is not None
+        found = shifted_windows(self.d, self.d0, self.ok, self.edge, self.spread, self.slope_x,
+                                self.slope_y, self.half, self.params.max_change, self.strips)
+        if self.params.robust and self.scale > 0 and found is not None and found[0].size:
+            # a pixel given a shifted window's plane must match there itself: an occluded
+            # pixel next to a nearer surface (SGBM fattens it) does not
+            ys, xs = found
+            dv = self.d[ys, xs]
+            whole = np.floor(dv)
+            n = (xs - 1).astype(np.float32) - whole
+            f = whole + 1 - dv
+            value = evaluate_at(self.coeffs, n, f, ys.astype(np.float32))
+            u = (self.L[ys, xs] - value) / self.scale
+            fits = ((n >= 1) & (n <= self.w - 3)
+                    & (np.square(1 - np.minimum(u * u, 1)) >= _OCCLUDED))
+            self.ok[ys[~fits], xs[~fits]] = False
+
+    def result(self) -> np.ndarray:
+        d, reject = self.d, ~self.ok
+        if self.params.on_reject == "keep":
+            d[reject] = self.disparity[reject]
+        else:
+            d[reject] = np.nan
+        d[~self.valid] = np.nan
+        return d
+
+
+def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+                     params: RefineParams = _DEFAULTS, *,
+                     prefiltered: bool = False) -> np.ndarray:
+    """Refine a disparity map to unbiased sub-pixel precision (:mod:`ocfn.refine`).
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W)
+        The rectified views (any numeric dtype, grey or BGR; full bit depth is best: use the
+        rectified 12/16-bit data, not SGBM's 8-bit copy).
+    disparity : ndarray, shape (H, W), float, px
+        Starting disparity ``x_left - x_right`` (e.g. :func:`ocfn.stereo.compute_disparity`),
+        NaN where unknown; it must be within ~0.5 px of the truth where valid.
+    params : RefineParams
+    prefiltered : bool
+        ``left`` and ``right`` are already :func:`~ocfn.refine.prefilter` ed with
+        ``params.sigma`` and ``params.highpass`` (float32), e.g. by
+        :func:`~ocfn.refine.prefilter_pair`, to share the work with
+        :func:`ocfn.verify.distinct_matches`.
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32, px
+        Refined disparity; NaN where the input was NaN; NaN (or the start value, see
+        ``params.on_reject``) where the pixel was not refined.
+
+    Raises
+    ------
+    FrameError
+        Shapes differ or an image holds NaN/inf.
+    """
+    disparity = np.asarray(disparity, dtype=np.float32)
+    L = prepare(left, params, "left view", prefiltered)
+    R = prepare(right, params, "right view", prefiltered)
+    if L.shape != R.shape or L.shape != disparity.shape:
+        raise FrameError(f"refine_disparity needs equal shapes, got left {L.shape}, right "
+                         f"{R.shape}, disparity {disparity.shape}")
+    if not np.isfinite(disparity).any():
+        log.debug("refine_disparity: no start disparity, nothing to refine")
+        return np.full(L.shape, np.nan, np.float32)
+    began = time.perf_counter()
+    run = _Refinement(L, R, disparity, params)
+    run.start()
+    passes = run.iterate()
+    run.accept()
+    out = run.result()
+    if log.isEnabledFor(logging.DEBUG):
+        log.debug("refine_disparity: %d×%d px, %d pass(es), %.1f %% of the valid start refined, "
+                  "Tukey scale %.3g, %.3f s", L.shape[1], L.shape[0], passes,
+                  100.0 * np.count_nonzero(run.ok) / max(np.count_nonzero(run.valid), 1),
+                  run.scale, time.perf_counter() - began)
+    return out

@@ -1,0 +1,83 @@
+"""The settings of the sub-pixel refinement (:func:`ocfn.refine.refine_disparity`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["RefineParams"]
+
+
+@dataclass(frozen=True)
+class RefineParams:
+    """Settings of :func:`refine_disparity`.
+
+    Attributes
+    ----------
+    iterations : int
+        Gauss-Newton iterations (2 by default: from SGBM's start the mean error after 2 equals
+        that after 8 to 1e-5 px).
+    window : int
+        Odd side of the square aggregation window, px.
+    sigma : float
+        Gaussian pre-blur of both views, px (0 disables).
+    highpass : int
+        Side of the box whose local mean is subtracted from both views, px (0 disables).
+    max_change : float
+        Largest accepted move away from the SGBM disparity, px (0.5: where SGBM found the right
+        match its sub-pixel error is below half a pixel; a larger move is another minimum).
+    min_texture : float
+        Windows whose mean squared gradient is below this fraction of the image's are dropped.
+    tol : float
+        Stop early once no disparity moves by more than this, px.
+    max_spread : float or None
+        Pixels whose window holds start disparities whose residual from the window's best
+        plane (``model="affine"``) or mean (``"constant"``) has a standard deviation above this
+        (px) straddle a depth edge: they are neither refined nor used to refine their
+        neighbours, and take a shifted window's plane where one fits (None refines everywhere).
+    model : str
+        The window's shape function: ``"affine"`` (default: disparity and its gradient where
+        the window needs it, see ``plane_spread``) or ``"constant"`` (one disparity per window,
+        no shifted windows).
+    plane_spread : float
+        With ``model="affine"``, windows whose start disparities spread about their mean by
+        less than this (std, px) keep the constant fit for their centre value (a slope below
+        ~0.1 px/px): on a fronto-parallel textured plane the plane's two extra unknowns raise
+        the texture-correlated error (a resolution sweep's residual 2.2 -> 3.1 µm).
+    robust : bool
+        Tukey weights on the pixels' residuals (constant: 4.685 × 1.4826 × the median
+        |residual| over the image, at least a quarter of the view's RMS): a pixel whose own
+        3×3 neighbourhood keeps less than 0.25 of its weight on average matches nothing (an
+        occlusion, a window across two surfaces) and is rejected, and so is a pixel given a
+        shifted window's plane whose own weight there is below 0.25. They do not weigh the fit.
+    on_reject : str
+        What a valid pixel that is not refined (an edge, no texture, no convergence) gets:
+        ``"nan"`` (default: no disparity) or ``"keep"`` its SGBM start value.
+    """
+
+    iterations: int = 2
+    window: int = 9
+    sigma: float = 1.0
+    highpass: int = 15
+    max_change: float = 0.5
+    min_texture: float = 1e-3
+    tol: float = 1e-4
+    max_spread: float | None = 0.5
+    model: str = "affine"
+    plane_spread: float = 0.25
+    robust: bool = True
+    on_reject: str = "nan"
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1:
+            raise ValueError(f"iterations must be >= 1, got {self.iterations}")
+        if self.window < 1 or self.window % 2 == 0:
+            raise ValueError(f"window must be odd and >= 1, got {self.window}")
+        if self.highpass < 0 or (self.highpass and self.highpass % 2 == 0):
+            raise ValueError(f"highpass must be 0 or odd, got {self.highpass}")
+        if self.sigma < 0 or self.max_change <= 0:
+            raise ValueError("sigma must be >= 0 and max_change > 0")
+        if self.model not in ("affine", "constant"):
+            raise ValueError(f"model must be 'affine' or 'constant', got {self.model!r}")
+        if self.on_reject not in ("keep", "nan"):
+            raise ValueError(f"on_reject must be 'keep' or 'nan', got {self.on_reject!r}")
+
