@@ -37,6 +37,7 @@ import numpy as np
 
 from ocfn.errors import FrameError, NoStereoMatchesError
 from ocfn.interpolate import fill_holes
+from ocfn.robust import huber_irls
 
 __all__ = [
     "FUSION_MODES",
@@ -58,8 +59,7 @@ DEFAULT_FUSION = "robust"
 #: eq. 7: a 9×9 Gaussian; sigma is OpenCV's default for that size, 0.3·((9 - 1)/2 - 1) + 0.8
 GAUSSIAN_KSIZE = 9
 GAUSSIAN_SIGMA = 0.3 * ((GAUSSIAN_KSIZE - 1) * 0.5 - 1) + 0.8
-#: Huber tuning constant (95 % efficiency under Gaussian noise) and IRLS iterations
-_HUBER_K = 1.345
+#: IRLS iterations of the robust scale fit (Huber's constant: ocfn.robust.HUBER_K)
 _IRLS_ITERATIONS = 8
 #: the robust fit uses at most this many stereo pixels (an even, deterministic subsample)
 _ROBUST_MAX_POINTS = 1 << 15
@@ -127,22 +127,10 @@ def _linear_fit(
 def _huber_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Huber IRLS line fit; the scale of the residuals is re-estimated by the MAD each round."""
     x, y = x.astype(np.float64), y.astype(np.float64)
-    a, b = _linear_fit(x, y)
-    for _ in range(_IRLS_ITERATIONS):
-        residual = np.abs(y - (a * x + b))
-        scale = 1.4826 * float(np.median(residual))
-        if scale <= 0.0:
-            break
-        threshold = _HUBER_K * scale
-        weights = np.minimum(1.0, threshold / np.maximum(residual, 1e-300))
-        a_new, b_new = _linear_fit(x, y, weights)
-        converged = abs(a_new - a) <= 1e-9 * max(abs(a), 1e-12) and abs(b_new - b) <= 1e-9 * max(
-            abs(b), 1e-12
-        )
-        a, b = a_new, b_new
-        if converged:
-            break
-    return a, b
+    coef = huber_irls(lambda weights: np.array(_linear_fit(x, y, weights)),
+                      lambda c: y - (c[0] * x + c[1]), np.array(_linear_fit(x, y)),
+                      iterations=_IRLS_ITERATIONS, centred=False, rtol=1e-9, floor=1e-12)
+    return float(coef[0]), float(coef[1])
 
 
 def fit_scale(

@@ -13,15 +13,12 @@ out. Regions are returned largest first.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from ocfn.errors import FrameError
-
-if TYPE_CHECKING:
-    from ocfn.measure import PlaneFit
+from ocfn.planes import PlaneFit, back_project, fit_plane, intrinsics, mask_bbox
 
 __all__ = ["PlaneRegion", "estimate_noise_mm", "segment_planes"]
 
@@ -174,7 +171,6 @@ def segment_planes(
     -------
     list of PlaneRegion
     """
-    from ocfn.measure import _intrinsics, back_project, fit_plane
 
     depth = np.asarray(depth)
     if depth.ndim != 2:
@@ -187,7 +183,7 @@ def segment_planes(
         raise FrameError(f"min_px must be >= 3, got {min_px}")
     if not 0 < max_tilt_deg <= 90:
         raise FrameError(f"max_tilt_deg must be in (0, 90], got {max_tilt_deg}")
-    fx, fy, cx, cy = _intrinsics(P1)
+    fx, fy, cx, cy = intrinsics(P1)
     step = max(1, int(np.ceil(np.sqrt(depth.size / max(work_px, 1)))))
     small = np.ascontiguousarray(depth[::step, ::step])
     P1_small = np.array(
@@ -227,7 +223,7 @@ def segment_planes(
             seed_mask = (labels == label) & remaining
             if np.count_nonzero(seed_mask) < min_small:
                 continue
-            region = _grow(small, seed_mask, remaining, cloud, tolerance_mm, P1_small, fit_plane)
+            region = _grow(small, seed_mask, remaining, cloud, tolerance_mm, P1_small)
             _, c1, c2 = region.fit.coefficients
             if region.fit.rms_um > _PLANAR_RMS * 1000.0 * tolerance_mm:
                 continue  # e.g. strips of two surfaces cut by one tilted plane
@@ -250,7 +246,7 @@ def segment_planes(
         for i, other in enumerate(pending):
             if _coplanar(current, other, cloud, tolerance_mm):
                 del pending[i]
-                merged = _region(small, current.mask | other.mask, P1_small, fit_plane)
+                merged = _region(small, current.mask | other.mask, P1_small)
                 pending.insert(0, merged)
                 break
         else:
@@ -271,7 +267,7 @@ def segment_planes(
         keep = near < tolerance_mm
         mask[vv[keep], uu[keep]] = True
         if np.count_nonzero(mask) >= min_px:
-            full.append(_region(depth, mask, P1, fit_plane))
+            full.append(_region(depth, mask, P1))
     full.sort(key=lambda region: region.n_px, reverse=True)
     return full
 
@@ -283,7 +279,8 @@ def _plane_distance(cloud: np.ndarray, fit: PlaneFit) -> np.ndarray:
     return distance / np.sqrt(1.0 + c1 * c1 + c2 * c2)
 
 
-def _grow(depth, seed_mask, remaining, cloud, tolerance, P1, fit_plane) -> PlaneRegion:
+def _grow(depth: np.ndarray, seed_mask: np.ndarray, remaining: np.ndarray, cloud: np.ndarray,
+          tolerance: float, P1: np.ndarray) -> PlaneRegion:
     """The connected pixels of ``remaining`` within ``tolerance`` of the seed's refitted plane."""
     seed = fit_plane(depth, seed_mask, P1=P1, robust=True)
     near = remaining & (_plane_distance(cloud, seed) < tolerance)
@@ -291,11 +288,9 @@ def _grow(depth, seed_mask, remaining, cloud, tolerance, P1, fit_plane) -> Plane
     _, labels = cv2.connectedComponents(near.view(np.uint8), connectivity=4)
     touched = np.unique(labels[seed_mask])
     mask = np.isin(labels, touched[touched > 0])
-    return _region(depth, mask, P1, fit_plane)
+    return _region(depth, mask, P1)
 
 
-def _region(depth: np.ndarray, mask: np.ndarray, P1: np.ndarray, fit_plane) -> PlaneRegion:
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    bbox = (int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1))
-    return PlaneRegion(mask=mask, bbox=bbox, fit=fit_plane(depth, mask, P1=P1, robust=True))
+def _region(depth: np.ndarray, mask: np.ndarray, P1: np.ndarray) -> PlaneRegion:
+    return PlaneRegion(mask=mask, bbox=mask_bbox(mask), fit=fit_plane(depth, mask, P1=P1,
+                                                                        robust=True))

@@ -176,6 +176,8 @@ def find_layers(depth: np.ndarray, *, bin_mm: float = 0.25, smooth_bins: float =
     from scipy.ndimage import gaussian_filter1d
     from scipy.signal import find_peaks
 
+    from ocfn.measure import mask_bbox
+
     values = depth[np.isfinite(depth)]
     if values.size < min_area_px:
         return []
@@ -199,10 +201,7 @@ def find_layers(depth: np.ndarray, *, bin_mm: float = 0.25, smooth_bins: float =
         if not keep:
             continue
         mask = np.isin(labels, keep)
-        ys, xs = np.nonzero(mask)
-        layers.append({"mask": mask, "depth_mm": centre,
-                       "bbox": (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1),
-                                int(ys.max() - ys.min() + 1))})
+        layers.append({"mask": mask, "depth_mm": centre, "bbox": mask_bbox(mask)})
     layers.sort(key=lambda layer: -int(layer["mask"].sum()))
     return layers
 

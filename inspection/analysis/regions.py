@@ -323,11 +323,9 @@ def _majority(mask: np.ndarray, labels: np.ndarray) -> np.ndarray:
 
 
 def _bbox(mask: np.ndarray) -> list[int]:
-    ys, xs = np.nonzero(mask)
-    if xs.size == 0:
-        return [0, 0, 0, 0]
-    return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1),
-            int(ys.max() - ys.min() + 1)]
+    from ocfn.measure import mask_bbox
+
+    return list(mask_bbox(mask))
 
 
 def _get(obj: Any, name: str) -> Any:
