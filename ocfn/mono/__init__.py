@@ -13,7 +13,12 @@ Three backends, chosen by a spec string (``PipelineOptions.mono``, ``ocfn depth 
     variable.
 """
 
-from ocfn.mono.base import MONO_KINDS, MonoDepth, load_mono
+from __future__ import annotations
+
+import os
+
+from ocfn.errors import ModelError
+from ocfn.mono.base import MONO_KINDS, MonoDepth
 from ocfn.mono.guided import GuidedPrior
 from ocfn.mono.none import NoPrior
 from ocfn.mono.onnx import MODEL_ENV, OnnxPrior, clear_session_cache, preprocess
@@ -29,3 +34,28 @@ __all__ = [
     "load_mono",
     "preprocess",
 ]
+
+
+def load_mono(spec: str) -> MonoDepth:
+    """The prior a spec names: ``"guided"``, ``"none"``, ``"onnx:PATH"`` or ``"onnx"``.
+
+    ``"onnx"`` without a path reads it from the ``OCFN_MONO_MODEL`` environment variable.
+    Raises :class:`~ocfn.errors.ModelError` for an unknown spec or a missing/malformed model.
+    """
+    if not isinstance(spec, str):
+        raise ModelError(f"mono spec must be a string, got {type(spec).__name__}")
+    if spec == "guided":
+        return GuidedPrior()
+    if spec == "none":
+        return NoPrior()
+    if spec == "onnx" or spec.startswith("onnx:"):
+        path = spec[5:] if spec.startswith("onnx:") else ""
+        if not path:
+            path = os.environ.get(MODEL_ENV, "")
+            if not path:
+                raise ModelError(
+                    f"mono 'onnx' needs a model: give 'onnx:PATH' or set {MODEL_ENV} to the path "
+                    "of an .onnx file (e.g. depth_anything_v2_vits.onnx)"
+                )
+        return OnnxPrior(path)
+    raise ModelError(f"unknown mono prior {spec!r}: expected 'guided', 'none' or 'onnx:PATH'")

@@ -1,16 +1,14 @@
-"""The monocular prior interface and the spec-string factory."""
+"""The monocular prior interface (:class:`MonoDepth`) and the grey float view the priors read."""
 
 from __future__ import annotations
 
-import os
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ocfn.errors import ModelError
 from ocfn.image import normalise
 
-__all__ = ["MONO_KINDS", "MonoDepth", "load_mono", "as_grey_float"]
+__all__ = ["MONO_KINDS", "MonoDepth", "as_grey_float"]
 
 #: what a prior's values are like: depth grows away from the camera, inverse depth shrinks
 MONO_KINDS: tuple[str, ...] = ("depth", "inverse_depth")
@@ -47,32 +45,3 @@ def as_grey_float(image: np.ndarray, bit_depth: int | None = None) -> np.ndarray
     taken as already normalised (the pipeline hands the priors its normalised view).
     """
     return normalise(image, bit_depth)
-
-
-def load_mono(spec: str) -> MonoDepth:
-    """The prior a spec names: ``"guided"``, ``"none"``, ``"onnx:PATH"`` or ``"onnx"``.
-
-    ``"onnx"`` without a path reads it from the ``OCFN_MONO_MODEL`` environment variable.
-    Raises :class:`~ocfn.errors.ModelError` for an unknown spec or a missing/malformed model.
-    """
-    from ocfn.mono.guided import GuidedPrior
-    from ocfn.mono.none import NoPrior
-    from ocfn.mono.onnx import MODEL_ENV, OnnxPrior
-
-    if not isinstance(spec, str):
-        raise ModelError(f"mono spec must be a string, got {type(spec).__name__}")
-    if spec == "guided":
-        return GuidedPrior()
-    if spec == "none":
-        return NoPrior()
-    if spec == "onnx" or spec.startswith("onnx:"):
-        path = spec[5:] if spec.startswith("onnx:") else ""
-        if not path:
-            path = os.environ.get(MODEL_ENV, "")
-            if not path:
-                raise ModelError(
-                    f"mono 'onnx' needs a model: give 'onnx:PATH' or set {MODEL_ENV} to the path "
-                    "of an .onnx file (e.g. depth_anything_v2_vits.onnx)"
-                )
-        return OnnxPrior(path)
-    raise ModelError(f"unknown mono prior {spec!r}: expected 'guided', 'none' or 'onnx:PATH'")
