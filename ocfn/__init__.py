@@ -22,7 +22,7 @@ _LAZY = {
     "load_calibration": "ocfn.calibration",
     "save_calibration": "ocfn.calibration",
     "split_views": "ocfn.calibration",
-    "PipelineOptions": "ocfn.pipeline",
+    "PipelineOptions": "ocfn.options",
     "DepthResult": "ocfn.pipeline",
     "run_pipeline": "ocfn.pipeline",
     "run_pipeline_rectified": "ocfn.pipeline",

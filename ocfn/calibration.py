@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ocfn.calibration_fields import as_array, as_int_tuple, fail
 from ocfn.errors import CalibrationError, FrameError
 from ocfn.io import write_text_atomic
 
@@ -45,55 +46,6 @@ FORMAT = "ocfn-calibration/1"
 _TOP_KEYS = ("format", "raw_size", "pixel_pitch_mm", "left", "right", "R", "T")
 _VIEW_KEYS = ("roi", "K", "dist")
 _ROTATION_TOL = 1e-6
-
-
-def _fail(source: str | None, key: str, problem: str) -> CalibrationError:
-    where = f"{source}: " if source else ""
-    return CalibrationError(f"{where}calibration key {key!r}: {problem}")
-
-
-def _as_array(value: Any, shape: tuple[int, ...], key: str, source: str | None) -> np.ndarray:
-    """A finite float64 copy of ``value`` with exactly ``shape``, read-only."""
-    if isinstance(value, np.ndarray):
-        arr = value
-    else:
-        try:
-            arr = np.asarray(value, dtype=object)
-        except (TypeError, ValueError) as exc:
-            raise _fail(source, key, f"not a numeric array ({exc})") from None
-    if arr.shape != shape:
-        expected = (f"shape {list(shape)} (a list of {shape[0]} numbers)" if len(shape) == 1
-                    else f"shape {list(shape)}")
-        shown = value.tolist() if isinstance(value, np.ndarray) else value
-        what = (f"{type(shown).__name__} {shown!r}" if arr.ndim == 0
-                else f"shape {list(arr.shape)}: {shown!r}")
-        raise _fail(source, key, f"must have {expected}, got {what}"[:300])
-    flat = arr.ravel().tolist()
-    if any(isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating)
-           for v in flat):
-        raise _fail(source, key, "every entry must be a number")
-    out = np.array(flat, dtype=np.float64).reshape(shape)
-    if not np.all(np.isfinite(out)):
-        raise _fail(source, key, f"every entry must be finite, got {out.tolist()}")
-    out.setflags(write=False)
-    return out
-
-
-def _as_int_tuple(value: Any, n: int, key: str, source: str | None) -> tuple[int, ...]:
-    if isinstance(value, np.ndarray):
-        value = value.tolist()
-    if not isinstance(value, list | tuple) or len(value) != n:
-        raise _fail(source, key, f"must be a list of {n} integers, got {value!r}")
-    out = []
-    for v in value:
-        if isinstance(v, bool):
-            raise _fail(source, key, f"must be a list of {n} integers, got {value!r}")
-        if isinstance(v, float | np.floating) and math.isfinite(v) and float(v).is_integer():
-            v = int(v)
-        if not isinstance(v, int | np.integer):
-            raise _fail(source, key, f"must be a list of {n} integers, got {value!r}")
-        out.append(int(v))
-    return tuple(out)
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,21 +74,21 @@ class ViewCalibration:
         self._validate(None, "view")
 
     def _validate(self, source: str | None, name: str) -> None:
-        roi = _as_int_tuple(self.roi, 4, f"{name}.roi", source)
+        roi = as_int_tuple(self.roi, 4, f"{name}.roi", source)
         if roi[0] < 0 or roi[1] < 0 or roi[2] <= 0 or roi[3] <= 0:
-            raise _fail(source, f"{name}.roi",
+            raise fail(source, f"{name}.roi",
                         f"x and y must be >= 0 and w and h > 0, got {list(roi)}")
-        K = _as_array(self.K, (3, 3), f"{name}.K", source)
+        K = as_array(self.K, (3, 3), f"{name}.K", source)
         if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-            raise _fail(source, f"{name}.K",
+            raise fail(source, f"{name}.K",
                         "must be upper-triangular [[fx, s, cx], [0, fy, cy], [0, 0, 1]], "
                         f"got {K.tolist()}")
         if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise _fail(source, f"{name}.K",
+            raise fail(source, f"{name}.K",
                         f"focal lengths fx, fy must be > 0 px, got {K[0, 0]}, {K[1, 1]}")
-        dist = _as_array(self.dist, (5,), f"{name}.dist", source)
+        dist = as_array(self.dist, (5,), f"{name}.dist", source)
         if not isinstance(self.extra, Mapping):
-            raise _fail(source, f"{name}.extra", "must be a mapping")
+            raise fail(source, f"{name}.extra", "must be a mapping")
         object.__setattr__(self, "roi", roi)
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", dist)
@@ -152,10 +104,10 @@ class ViewCalibration:
                   ) -> ViewCalibration:
         """Build a view from its JSON object; ``name`` prefixes the keys in messages."""
         if not isinstance(d, Mapping):
-            raise _fail(source, name, f"must be an object, got {type(d).__name__}")
+            raise fail(source, name, f"must be an object, got {type(d).__name__}")
         for key in _VIEW_KEYS:
             if key not in d:
-                raise _fail(source, f"{name}.{key}", "missing")
+                raise fail(source, f"{name}.{key}", "missing")
         extra = {k: v for k, v in d.items() if k not in _VIEW_KEYS}
         view = object.__new__(cls)
         for attr, value in (("roi", d["roi"]), ("K", d["K"]), ("dist", d["dist"]),
@@ -214,34 +166,34 @@ class Calibration:
         self._validate(None)
 
     def _validate(self, source: str | None) -> None:
-        raw = _as_int_tuple(self.raw_size, 2, "raw_size", source)
+        raw = as_int_tuple(self.raw_size, 2, "raw_size", source)
         if raw[0] <= 0 or raw[1] <= 0:
-            raise _fail(source, "raw_size", f"width and height must be > 0, got {list(raw)}")
+            raise fail(source, "raw_size", f"width and height must be > 0, got {list(raw)}")
         pitch = self.pixel_pitch_mm
         if isinstance(pitch, bool) or not isinstance(pitch, int | float | np.integer | np.floating):
-            raise _fail(source, "pixel_pitch_mm", f"must be a number, got {pitch!r}")
+            raise fail(source, "pixel_pitch_mm", f"must be a number, got {pitch!r}")
         pitch = float(pitch)
         if not math.isfinite(pitch) or pitch <= 0:
-            raise _fail(source, "pixel_pitch_mm", f"must be finite and > 0 mm, got {pitch}")
+            raise fail(source, "pixel_pitch_mm", f"must be finite and > 0 mm, got {pitch}")
         for name in ("left", "right"):
             view = getattr(self, name)
             if not isinstance(view, ViewCalibration):
-                raise _fail(source, name, f"must be a ViewCalibration, got {type(view).__name__}")
+                raise fail(source, name, f"must be a ViewCalibration, got {type(view).__name__}")
             x, y, w, h = view.roi
             if x + w > raw[0] or y + h > raw[1]:
-                raise _fail(source, f"{name}.roi",
+                raise fail(source, f"{name}.roi",
                             f"[{x}, {y}, {w}, {h}] reaches outside raw_size {list(raw)} "
                             f"(x + w = {x + w}, y + h = {y + h})")
-        R = _as_array(self.R, (3, 3), "R", source)
+        R = as_array(self.R, (3, 3), "R", source)
         if (np.abs(R.T @ R - np.eye(3)).max() > _ROTATION_TOL
                 or abs(np.linalg.det(R) - 1) > _ROTATION_TOL):
-            raise _fail(source, "R", f"must be a rotation (orthonormal, det +1), got {R.tolist()}")
-        T = _as_array(self.T, (3,), "T", source)
+            raise fail(source, "R", f"must be a rotation (orthonormal, det +1), got {R.tolist()}")
+        T = as_array(self.T, (3,), "T", source)
         if not np.linalg.norm(T) > 0:
-            raise _fail(source, "T", "baseline must be non-zero")
+            raise fail(source, "T", "baseline must be non-zero")
         for name in ("metadata", "extra"):
             if not isinstance(getattr(self, name), Mapping):
-                raise _fail(source, name, "must be an object")
+                raise fail(source, name, "must be an object")
         object.__setattr__(self, "raw_size", raw)
         object.__setattr__(self, "pixel_pitch_mm", pitch)
         object.__setattr__(self, "R", R)
@@ -271,15 +223,15 @@ class Calibration:
             A key is missing, has the wrong shape or type, is non-finite or breaks a rule.
         """
         if not isinstance(d, Mapping):
-            raise _fail(source, "<top level>", f"must be a JSON object, got {type(d).__name__}")
+            raise fail(source, "<top level>", f"must be a JSON object, got {type(d).__name__}")
         for key in _TOP_KEYS:
             if key not in d:
-                raise _fail(source, key, "missing")
+                raise fail(source, key, "missing")
         if d["format"] != FORMAT:
-            raise _fail(source, "format", f"must be {FORMAT!r}, got {d['format']!r}")
+            raise fail(source, "format", f"must be {FORMAT!r}, got {d['format']!r}")
         metadata = d.get("metadata", {})
         if not isinstance(metadata, Mapping):
-            raise _fail(source, "metadata", f"must be an object, got {type(metadata).__name__}")
+            raise fail(source, "metadata", f"must be an object, got {type(metadata).__name__}")
         extra = {k: v for k, v in d.items() if k not in _TOP_KEYS and k != "metadata"}
         cal = object.__new__(cls)
         values = {

@@ -41,95 +41,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ocfn.autorange import find_search_range
 from ocfn.calibration import Calibration, split_views
 from ocfn.clean import remove_small_regions
 from ocfn.depth import depth_from_disparity
 from ocfn.errors import FrameError, NoStereoMatchesError, OcfnError
-from ocfn.fusion import DEFAULT_FUSION, FUSION_MODES, fuse
-from ocfn.image import BIT_DEPTHS, declared_bit_depth, grey, normalise, resolve_bit_depth
+from ocfn.fusion import fuse
+from ocfn.image import grey, normalise
 from ocfn.mono import load_mono
+from ocfn.options import PipelineOptions
 from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
-from ocfn.refine import RefineParams, prefilter_pair, refine_disparity
-from ocfn.stereo import (
-    DisparityRange,
-    StereoParams,
-    compute_disparity_full_width,
-    disparity_range,
-    within_working_range,
-)
-from ocfn.trust import assess, edge_fraction, fit_quality
-from ocfn.verify import VerifyParams, distinct_matches
+from ocfn.refine import prefilter_pair, refine_disparity
+from ocfn.stages import bit_depth, judge, search_range
+from ocfn.stereo import compute_disparity_full_width, within_working_range
+from ocfn.trust import assess, edge_fraction
+from ocfn.verify import distinct_matches
 
 __all__ = ["PipelineOptions", "DepthResult", "run_pipeline", "run_pipeline_rectified"]
 
 SUMMARY_FORMAT = "ocfn-depth-summary/1"
-
-
-@dataclass(frozen=True)
-class PipelineOptions:
-    """Options of :func:`run_pipeline`; every field has a default.
-
-    Attributes
-    ----------
-    mono : str
-        ``"guided"`` (default), ``"none"``, ``"onnx:PATH"`` or ``"onnx"`` (path from
-        ``OCFN_MONO_MODEL``).
-    fusion : str
-        A fusion mode of :data:`ocfn.fusion.FUSION_MODES` (``"paper"`` is eq. 3–8 exactly).
-    depth_range_mm : (float, float), "auto" or None
-        Working depth range for the disparity search, mm. None (default): the calibration's
-        ``metadata["depth_range_mm"]``, else ``"auto"``: found by a coarse pass over the whole
-        disparity interval the calibration allows (:mod:`ocfn.autorange`).
-    min_region_px : int
-        Cleaning: stereo components smaller than this are dropped (the paper's 200 px).
-    refine : bool
-        Run the unbiased sub-pixel refinement.
-    stereo, refinement : StereoParams, RefineParams
-        Settings of the matcher and of the refinement.
-    verify : VerifyParams or None
-        Settings of the match verification (:mod:`ocfn.verify`); None skips it.
-    bit_depth : int or None
-        The frames' declared bit depth (8, 10, 12, 14 or 16); None: the calibration's
-        ``metadata["bit_depth"]``, else the container's (:mod:`ocfn.image`).
-    """
-
-    mono: str = "guided"
-    fusion: str = DEFAULT_FUSION
-    depth_range_mm: tuple[float, float] | None = None
-    min_region_px: int = 200
-    refine: bool = True
-    stereo: StereoParams = field(default_factory=StereoParams)
-    refinement: RefineParams = field(default_factory=RefineParams)
-    verify: VerifyParams | None = field(default_factory=VerifyParams)
-    bit_depth: int | None = None
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.mono, str) or not self.mono:
-            raise ValueError(f"mono must be 'guided', 'none' or 'onnx:PATH', got {self.mono!r}")
-        if self.fusion not in FUSION_MODES:
-            raise ValueError(
-                f"fusion must be one of {', '.join(FUSION_MODES)}, got {self.fusion!r}"
-            )
-        if self.bit_depth is not None and self.bit_depth not in BIT_DEPTHS:
-            raise ValueError(f"bit_depth must be one of {BIT_DEPTHS}, got {self.bit_depth!r}")
-        if isinstance(self.depth_range_mm, str):
-            if self.depth_range_mm != "auto":
-                raise ValueError(
-                    f"depth_range_mm must be (min, max) in mm or 'auto', got "
-                    f"{self.depth_range_mm!r}")
-        elif self.depth_range_mm is not None:
-            try:
-                near, far = (float(v) for v in self.depth_range_mm)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"depth_range_mm must be (min, max) in mm, got {self.depth_range_mm!r}"
-                ) from None
-            if not (np.isfinite(near) and np.isfinite(far) and 0 < near < far):
-                raise ValueError(f"depth_range_mm needs 0 < min < max mm, got ({near}, {far})")
-            object.__setattr__(self, "depth_range_mm", (near, far))
-        if not isinstance(self.min_region_px, int) or self.min_region_px < 0:
-            raise ValueError(f"min_region_px must be an integer >= 0, got {self.min_region_px!r}")
 
 
 @dataclass
@@ -211,51 +140,6 @@ def _range_used_mm(result: DepthResult) -> list | None:
         return list(result.depth_range["depth_range_mm"])
     rng = result.options.depth_range_mm
     return list(rng) if isinstance(rng, tuple) else None
-
-
-def _search_range(
-    left: np.ndarray,
-    right: np.ndarray,
-    geometry: StereoGeometry,
-    calibration: Calibration,
-    options: PipelineOptions,
-) -> tuple[DisparityRange, dict]:
-    """The disparity search and how it was chosen: the option, the calibration, or found."""
-    chosen = options.depth_range_mm
-    metadata = calibration.metadata
-    if chosen is None and metadata.get("depth_range_mm") is not None:
-        chosen, source = metadata["depth_range_mm"], "calibration"
-    else:
-        source = "option"
-    try:
-        if chosen is not None and chosen != "auto":
-            search = disparity_range(geometry, chosen, None)
-            near, far = (float(v) for v in chosen)
-            # the coarse pass still runs: it tells whether the scene lies in the given range
-            check = find_search_range(left, right, geometry, metadata, given=search,
-                                      min_region_px=options.min_region_px)
-            return search, {"source": source, "depth_range_mm": [near, far],
-                            **check.to_dict(),
-                            "disparity_band_px": [float(v) for v in search.accept_px]}
-        found = find_search_range(left, right, geometry, metadata,
-                                  min_region_px=options.min_region_px)
-    except ValueError as exc:
-        raise OcfnError(f"disparity search range: {exc}") from exc
-    low, high = found.search.accept_px
-    far = geometry.fx_px * geometry.baseline_mm / (low + geometry.doffs_px) \
-        if low + geometry.doffs_px > 0 else None
-    near = geometry.fx_px * geometry.baseline_mm / (high + geometry.doffs_px) \
-        if high + geometry.doffs_px > 0 else None
-    info = {"source": "auto", "depth_range_mm": [near, far],
-            "disparity_band_px": [float(low), float(high)], **found.to_dict()}
-    return found.search, info
-
-
-def _bit_depth(left: np.ndarray, calibration: Calibration, options: PipelineOptions) -> int | None:
-    """The views' bit depth: the option, the calibration's metadata, else the container's."""
-    bits = resolve_bit_depth(left, options.bit_depth, declared_bit_depth(calibration.metadata),
-                             name="left view")
-    return bits or None  # float views: already in [0, 1]
 
 
 def run_pipeline(
@@ -350,10 +234,11 @@ def _run(
     t = time.perf_counter()
     prior = load_mono(options.mono)  # a bad model fails before the stereo work
     warnings: list[str] = []
-    bits = _bit_depth(left, calibration, options)
+    bits = bit_depth(left, calibration, options.bit_depth)
     view = normalise(left, bits, name="left view")  # what the prior sees, in [0, 1]
     t = lap("setup", t)
-    search, range_info = _search_range(left, right, geometry, calibration, options)
+    search, range_info = search_range(left, right, geometry, calibration,
+                                      options.depth_range_mm, options.min_region_px)
     t = lap("depth_range", t)
     disparity = compute_disparity_full_width(left, right, search, options.stereo)
     edge = edge_fraction(disparity, search)
@@ -433,7 +318,7 @@ def _run(
     timings["fusion_checks"] = max(0.0, fuse_s - sum(fused.timings_s.values()))
     warnings.extend(fused.warnings)
     inside = range_info.get("coarse_inside_fraction")
-    fit, checked = _judge(fused, stereo_depth, valid_fraction, edge, search, prior.kind, inside)
+    fit, checked = judge(fused, stereo_depth, valid_fraction, edge, search, prior.kind, inside)
     warnings.extend(checked.warnings)
     timings["total"] = time.perf_counter() - start
     return DepthResult(
@@ -447,21 +332,3 @@ def _run(
         checks=checked.checks,
         **common,
     )
-
-
-def _judge(fused, stereo_depth, valid_fraction, edge, search, kind, inside_fraction=None):
-    """The fit with its quality (residual RMS, R²) and the checks of :mod:`ocfn.trust`."""
-    fit = fused.fit.to_dict()
-    fit.update(fit_quality(stereo_depth, fused.scaled))
-    finite = stereo_depth[np.isfinite(stereo_depth)]
-    checked = assess(
-        valid_fraction=valid_fraction,
-        n_points=int(fit["n"]),
-        edge=edge,
-        search=search,
-        fit=fit,
-        kind=kind,
-        median_depth_mm=float(np.median(finite)) if finite.size else None,
-        inside_fraction=inside_fraction,
-    )
-    return fit, checked
