@@ -37,6 +37,27 @@ def test_value_and_derivative_match_scipy(image):
         np.testing.assert_allclose(slope[0], dtruth, rtol=0, atol=2e-5 * scale)
 
 
+def test_coefficients_match_scipy_spline_filter(image):
+    # the 25-tap FIR prefilter against SciPy's exact recursive one (|pole|**12 = 1.4e-7)
+    c = bspline.prefiltered(image)
+    truth = ndimage.spline_filter1d(image.astype(np.float64), order=3, axis=1, mode="reflect")
+    np.testing.assert_allclose(c, truth, rtol=0, atol=2e-6 * np.abs(image).max())
+    # on [n, n + 1] the cubic's a0..a3 are the B-spline basis applied to c[n-1..n+2]
+    coeffs = bspline.coefficients(image)
+    for n in (1, 17, 40, 77):
+        taps = truth[:, n - 1:n + 3]
+        for j in range(4):
+            np.testing.assert_allclose(coeffs[j][:, n], taps @ bspline.BASIS[j].astype(np.float64),
+                                       rtol=0, atol=4e-6 * np.abs(image).max())
+
+
+def test_row_coordinates_are_cached_and_read_only():
+    rows = bspline.row_coordinates(3, 5)
+    assert rows is bspline.row_coordinates(3, 5)
+    assert rows.dtype == np.float32 and not rows.flags.writeable
+    np.testing.assert_array_equal(rows[:, 4], [0, 1, 2])
+
+
 def test_interpolates_the_samples_and_strips_agree(image):
     coeffs = bspline.coefficients(image)
     np.testing.assert_allclose(coeffs[0][:, 14:-14], image[:, 14:-14], rtol=0, atol=1e-3)
