@@ -102,11 +102,12 @@ def evaluate(coeffs: list[np.ndarray], n: np.ndarray, f: np.ndarray, rows: np.nd
     value, derivative : ndarray, float32, shape S
         Evaluated by Horner's rule: exact to float32 rounding.
     """
-    out = out or [None] * 5
-    a0, a1, a2, a3 = (cv2.remap(c, n, rows, cv2.INTER_NEAREST, dst=o,
-                                borderMode=cv2.BORDER_REPLICATE)
-                      for c, o in zip(coeffs, out[:4], strict=True))
-    value = np.multiply(a3, f, out=out[4])
+    bufs: list[np.ndarray | None] = [*out] if out else [None] * 5
+    gathered: list[np.ndarray] = [cv2.remap(c, n, rows, cv2.INTER_NEAREST, dst=o,
+                                            borderMode=cv2.BORDER_REPLICATE)
+                                  for c, o in zip(coeffs, bufs[:4], strict=True)]
+    a0, a1, a2, a3 = gathered
+    value: np.ndarray = np.multiply(a3, f, out=bufs[4])
     value += a2
     value *= f
     value += a1

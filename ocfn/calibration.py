@@ -328,7 +328,7 @@ def rms_warning(cal: Calibration, *, max_rms_px: float = DEFAULT_MAX_RMS_PX,
     if isinstance(rms, bool) or not isinstance(rms, int | float) or not rms > max_rms_px:
         return None
     where = f"{source}: " if source else ""
-    forced = " (it was written with --force)" if fit.get("forced") else ""
+    forced = " (it was written with --force)" if fit and fit.get("forced") else ""
     return (f"{where}the calibration's fit RMS reprojection error is {rms:.3g} px "
             f"(metadata.fit.rms_px), above the {max_rms_px:g} px limit{forced}; depths from it "
             "may be wrong: recalibrate with ocfn calibrate and check its worst frames")

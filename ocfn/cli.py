@@ -241,13 +241,13 @@ def _compute(args: argparse.Namespace, options):
     printed (a poor calibration is said before the computation starts).
     """
     from ocfn.calibration import rms_warning
-    from ocfn.io import read_image
+    from ocfn.io import FrameFile, read_image
     from ocfn.pipeline import run_pipeline, run_pipeline_rectified
     from ocfn.rectified_calib import load_any_calibration
 
     if args.left is not None:
         left, right = read_image(args.left), read_image(args.right)
-        views = (left, right)
+        views: tuple[FrameFile, ...] = (left, right)
         size = (left.image.shape[1], left.image.shape[0])
         calibration = load_any_calibration(args.calib, size_px=size)
     else:

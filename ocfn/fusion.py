@@ -200,7 +200,7 @@ def fusion_weight(certainty: np.ndarray) -> np.ndarray:
     Computed as ``1 - G * (1 - C)`` with OpenCV's reflect-101 border, which equals ``G * C``
     because the kernel sums to one, and is exactly 1 far from disagreeing stereo pixels.
     """
-    doubt = np.float32(1.0) - certainty
+    doubt: np.ndarray = np.float32(1.0) - certainty
     doubt = cv2.GaussianBlur(
         doubt,
         (GAUSSIAN_KSIZE, GAUSSIAN_KSIZE),

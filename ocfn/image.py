@@ -184,8 +184,11 @@ def matching_pair(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.n
     sample = np.concatenate([gl[::step, ::step].ravel(), gr[::step, ::step].ravel()])
     lo, hi = np.percentile(sample.astype(np.float32), [0.1, 99.9])
     scale = 255.0 / (hi - lo) if hi > lo else 0.0
-    return tuple(cv2.convertScaleAbs(g.astype(np.float32, copy=False) - np.float32(lo),
-                                     alpha=scale) for g in (gl, gr))
+
+    def stretched(g: np.ndarray) -> np.ndarray:
+        return cv2.convertScaleAbs(g.astype(np.float32, copy=False) - np.float32(lo), alpha=scale)
+
+    return stretched(gl), stretched(gr)
 
 
 # -- the PNG sBIT chunk: how a file declares its significant bits ------------------------------

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -245,17 +246,19 @@ def _run(
     t = lap("stereo", t)
     refinement, verify = options.refinement, options.verify
     # the refinement and the verification pre-filter the views alike: filter once when they can
-    shared = (options.refine and verify is not None
-              and (refinement.sigma, refinement.highpass) == (verify.sigma, verify.highpass))
-    if shared:
+    views: tuple[np.ndarray, np.ndarray] | None = None
+    if (options.refine and verify is not None
+            and (refinement.sigma, refinement.highpass) == (verify.sigma, verify.highpass)):
         views = prefilter_pair(left, right, sigma=verify.sigma, highpass=verify.highpass)
     t = lap("prefilter", t)
     if options.refine:
-        disparity = (refine_disparity(*views, disparity, refinement, prefiltered=True) if shared
+        disparity = (refine_disparity(*views, disparity, refinement, prefiltered=True)
+                     if views is not None
                      else refine_disparity(left, right, disparity, refinement))
     t = lap("refine", t)
     if verify is not None:
-        disparity = (distinct_matches(*views, disparity, verify, prefiltered=True) if shared
+        disparity = (distinct_matches(*views, disparity, verify, prefiltered=True)
+                     if views is not None
                      else distinct_matches(left, right, disparity, verify))
     disparity = within_working_range(disparity, search)
     t = lap("verify", t)
@@ -266,7 +269,7 @@ def _run(
     disparity[~valid] = np.nan  # d + doffs <= 0 has no depth either
     valid_fraction = float(valid.mean())
     t = lap("depth", t)
-    common = dict(
+    common: dict[str, Any] = dict(
         disparity=disparity,
         rectified_left=left,
         valid_fraction=valid_fraction,

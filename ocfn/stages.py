@@ -7,7 +7,7 @@ found by the coarse pass of :mod:`ocfn.autorange`), :func:`bit_depth` the views'
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -42,18 +42,18 @@ def search_range(
     try:
         if chosen is not None and chosen != "auto":
             search = disparity_range(geometry, chosen, None)
-            near, far = (float(v) for v in chosen)
+            given_near, given_far = (float(v) for v in chosen)
             # the coarse pass still runs: it tells whether the scene lies in the given range
             check = find_search_range(left, right, geometry, metadata, given=search,
                                       min_region_px=min_region_px)
-            return search, {"source": source, "depth_range_mm": [near, far],
+            return search, {"source": source, "depth_range_mm": [given_near, given_far],
                             **check.to_dict(),
-                            "disparity_band_px": [float(v) for v in search.accept_px]}
+                            "disparity_band_px": [float(v) for v in _band(search)]}
         found = find_search_range(left, right, geometry, metadata,
                                   min_region_px=min_region_px)
     except ValueError as exc:
         raise OcfnError(f"disparity search range: {exc}") from exc
-    low, high = found.search.accept_px
+    low, high = _band(found.search)
     far = geometry.fx_px * geometry.baseline_mm / (low + geometry.doffs_px) \
         if low + geometry.doffs_px > 0 else None
     near = geometry.fx_px * geometry.baseline_mm / (high + geometry.doffs_px) \
@@ -61,6 +61,11 @@ def search_range(
     info = {"source": "auto", "depth_range_mm": [near, far],
             "disparity_band_px": [float(low), float(high)], **found.to_dict()}
     return found.search, info
+
+
+def _band(search: DisparityRange) -> tuple[float, float]:
+    """The accepted disparities of a search the range code has set (``accept_px``)."""
+    return cast(tuple[float, float], search.accept_px)
 
 
 def bit_depth(left: np.ndarray, calibration: Calibration, option: int | None) -> int | None:

@@ -175,7 +175,7 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         a0, a1, o0, o1 = halo(rows, h, half)
         costs = []
         for shifted in moved:
-            warped = cv2.remap(shifted, base[a0:a1], ys[a0:a1], cv2.INTER_LINEAR,
+            warped: np.ndarray = cv2.remap(shifted, base[a0:a1], ys[a0:a1], cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_REFLECT)
             warped -= L[a0:a1]
             warped *= warped

@@ -71,7 +71,7 @@ class GuidedPrior:
         reference = float(np.median(stereo_depth[valid]))
         mask = valid.astype(np.float32)
         weighted = np.where(valid, stereo_depth - np.float32(reference), np.float32(0.0))
-        guide = np.clip(grey * 255.0, 0, 255).astype(np.uint8)
+        guide: np.ndarray = np.clip(grey * 255.0, 0, 255).astype(np.uint8)
         if self.scale < 1.0:
             size = (max(1, round(width * self.scale)), max(1, round(height * self.scale)))
             guide = cv2.resize(guide, size, interpolation=cv2.INTER_AREA)

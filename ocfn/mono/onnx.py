@@ -141,8 +141,9 @@ class OnnxPrior:
             )
         if len(session.get_outputs()) < 1:
             raise ModelError(f"mono model {self.path} has no output; expected depth (1, H, W)")
-        fixed = [d if isinstance(d, int) and d > 0 else None for d in shape[2:]]
-        self._fixed_size = tuple(fixed) if None not in fixed else None
+        fixed = [d for d in shape[2:] if isinstance(d, int) and d > 0]
+        self._fixed_size: tuple[int, int] | None = (
+            (fixed[0], fixed[1]) if len(fixed) == 2 else None)
         self._input = inputs[0].name
         self._session = session
 

@@ -358,6 +358,6 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     if log.isEnabledFor(logging.DEBUG):
         log.debug("refine_disparity: %d×%d px, %d pass(es), %.1f %% of the valid start refined, "
                   "Tukey scale %.3g, %.3f s", L.shape[1], L.shape[0], passes,
-                  100.0 * np.count_nonzero(run.ok) / max(np.count_nonzero(run.valid), 1),
+                  100.0 * np.count_nonzero(run.ok) / max(int(np.count_nonzero(run.valid)), 1),
                   run.scale, time.perf_counter() - began)
     return out

@@ -41,7 +41,7 @@ def prefilter(image: np.ndarray, *, sigma: float = 1.0, highpass: int = 15,
     image = grey(image, name=name) if image.ndim == 3 else image
     if image.ndim != 2 or image.dtype.kind not in "uif":
         raise FrameError(f"{name}: must be a 2-D numeric image, got {image.dtype} {image.shape}")
-    out = image.astype(np.float32)
+    out: np.ndarray = image.astype(np.float32)
     if image.dtype.kind == "f" and not np.isfinite(out).all():
         raise FrameError(f"{name}: holds NaN or inf values")
     if sigma > 0:
