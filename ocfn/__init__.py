@@ -12,8 +12,13 @@ light: NumPy and OpenCV are imported only when a pipeline name is touched.
 from __future__ import annotations
 
 import importlib
+import logging
 
 from ocfn.errors import CalibrationError, FrameError, ModelError, NoStereoMatchesError, OcfnError
+
+# the modules log at debug level (stage timings, fallbacks) to logging.getLogger(__name__); the
+# application decides where that goes: nothing is printed by default
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 #: public name -> the module that defines it
 _LAZY = {

@@ -29,6 +29,7 @@ pixel, and the interpolation runs only on the other pixels.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -51,6 +52,8 @@ __all__ = [
     "fusion_weight",
     "fuse",
 ]
+
+log = logging.getLogger(__name__)
 
 #: the named fusion modes (see the module docstring)
 FUSION_MODES: tuple[str, ...] = ("paper", "inverse", "robust")
@@ -289,6 +292,9 @@ def fuse(
     fit = fit_scale(prior, stereo_depth, space=space, robust=(mode == "robust"))
     if fit.a == 0.0:
         warnings.append("the monocular prior is constant over the stereo pixels: scale a set to 0")
+        log.debug("fuse: constant prior, falling back to the mean stereo depth (a = 0)")
+    log.debug("fuse: mode %s, %s fit in %s space on %d px: a = %.6g, b = %.6g", mode,
+              "robust" if fit.robust else "least-squares", space, fit.n, fit.a, fit.b)
     far_mm = 10.0 * float(np.nanmax(stereo_depth)) if space == "inverse" else np.inf
     scaled = apply_scale(prior, fit, far_mm=far_mm)
     t1 = time.perf_counter()

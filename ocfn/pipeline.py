@@ -36,6 +36,7 @@ contracts (``docs/architecture.md`` §3, ``docs/contracts.md`` §1) work.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -60,6 +61,8 @@ from ocfn.verify import distinct_matches
 __all__ = ["PipelineOptions", "DepthResult", "run_pipeline", "run_pipeline_rectified"]
 
 SUMMARY_FORMAT = "ocfn-depth-summary/1"
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -251,6 +254,8 @@ def _run(
             and (refinement.sigma, refinement.highpass) == (verify.sigma, verify.highpass)):
         views = prefilter_pair(left, right, sigma=verify.sigma, highpass=verify.highpass)
     t = lap("prefilter", t)
+    log.debug("views pre-filtered once for the refinement and the verification: %s",
+              views is not None)
     if options.refine:
         disparity = (refine_disparity(*views, disparity, refinement, prefiltered=True)
                      if views is not None
@@ -299,6 +304,8 @@ def _run(
         warnings.extend(checked.warnings)
         common["checks"] = checked.checks
         timings["total"] = time.perf_counter() - start
+        log.debug("no stereo match: the depth is mono %r's relative %s", options.mono, prior.kind)
+        _log_timings(timings)
         return DepthResult(
             depth=relative.astype(np.float32, copy=False),
             stereo_depth=stereo_depth,
@@ -324,6 +331,7 @@ def _run(
     fit, checked = judge(fused, stereo_depth, valid_fraction, edge, search, prior.kind, inside)
     warnings.extend(checked.warnings)
     timings["total"] = time.perf_counter() - start
+    _log_timings(timings)
     return DepthResult(
         depth=fused.depth,
         stereo_depth=stereo_depth,
@@ -335,3 +343,12 @@ def _run(
         checks=checked.checks,
         **common,
     )
+
+
+def _log_timings(timings: dict[str, float]) -> None:
+    """The stage timings at debug level, slowest first."""
+    if log.isEnabledFor(logging.DEBUG):
+        stages = sorted((item for item in timings.items() if item[0] != "total"),
+                        key=lambda item: -item[1])
+        log.debug("depth in %.3f s: %s", timings["total"],
+                  ", ".join(f"{name} {seconds:.3f} s" for name, seconds in stages))

@@ -15,7 +15,9 @@ and bias the fusion's scale fit; the price of 0 is a few edge pixels of field of
 
 from __future__ import annotations
 
+import logging
 import threading
+import time
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -202,6 +204,8 @@ def rectified_geometry(cal: Calibration) -> StereoGeometry:
 _cache: OrderedDict[tuple, Rectifier] = OrderedDict()
 _cache_lock = threading.Lock()
 
+log = logging.getLogger(__name__)
+
 
 def get_rectifier(cal: Calibration, *, alpha: float = DEFAULT_ALPHA,
                   interpolation: int = cv2.INTER_LINEAR) -> Rectifier:
@@ -216,7 +220,10 @@ def get_rectifier(cal: Calibration, *, alpha: float = DEFAULT_ALPHA,
         if rect is not None:
             _cache.move_to_end(key)
             return rect
+    began = time.perf_counter()
     rect = Rectifier(cal, alpha=alpha, interpolation=interpolation)
+    log.debug("rectification maps for %dx%d px views computed in %.3f s (not cached before)",
+              *rect.geometry.size, time.perf_counter() - began)
     with _cache_lock:
         _cache[key] = rect
         while len(_cache) > _CACHE_SIZE:

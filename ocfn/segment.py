@@ -12,6 +12,8 @@ out. Regions are returned largest first.
 
 from __future__ import annotations
 
+import logging
+import time
 from dataclasses import dataclass
 
 import cv2
@@ -21,6 +23,8 @@ from ocfn.errors import FrameError
 from ocfn.planes import PlaneFit, back_project, fit_plane, intrinsics, mask_bbox
 
 __all__ = ["PlaneRegion", "estimate_noise_mm", "segment_planes"]
+
+log = logging.getLogger(__name__)
 
 #: a region is planar when its RMS residual is at most this fraction of the tolerance (points
 #: spread evenly over ±tolerance give 0.58); choose tolerance_mm >= 3.5 × the depth noise
@@ -171,7 +175,7 @@ def segment_planes(
     -------
     list of PlaneRegion
     """
-
+    began = time.perf_counter()
     depth = np.asarray(depth)
     if depth.ndim != 2:
         raise FrameError(f"depth must be a 2-D map, got shape {depth.shape}")
@@ -269,6 +273,8 @@ def segment_planes(
         if np.count_nonzero(mask) >= min_px:
             full.append(_region(depth, mask, P1))
     full.sort(key=lambda region: region.n_px, reverse=True)
+    log.debug("segment_planes: %d region(s) on a %dx%d px map in %.3f s", len(full),
+              depth.shape[1], depth.shape[0], time.perf_counter() - began)
     return full
 
 

@@ -7,6 +7,7 @@ found by the coarse pass of :mod:`ocfn.autorange`), :func:`bit_depth` the views'
 
 from __future__ import annotations
 
+import logging
 from typing import Any, cast
 
 import numpy as np
@@ -21,6 +22,8 @@ from ocfn.stereo import DisparityRange, disparity_range
 from ocfn.trust import Assessment, assess, fit_quality
 
 __all__ = ["bit_depth", "judge", "search_range"]
+
+log = logging.getLogger(__name__)
 
 
 def search_range(
@@ -46,8 +49,11 @@ def search_range(
             # the coarse pass still runs: it tells whether the scene lies in the given range
             check = find_search_range(left, right, geometry, metadata, given=search,
                                       min_region_px=min_region_px)
+            checked = check.to_dict()
+            log.debug("depth range %.1f-%.1f mm from the %s; coarse pass inside fraction %s",
+                      given_near, given_far, source, checked.get("coarse_inside_fraction"))
             return search, {"source": source, "depth_range_mm": [given_near, given_far],
-                            **check.to_dict(),
+                            **checked,
                             "disparity_band_px": [float(v) for v in _band(search)]}
         found = find_search_range(left, right, geometry, metadata,
                                   min_region_px=min_region_px)
@@ -58,6 +64,7 @@ def search_range(
         if low + geometry.doffs_px > 0 else None
     near = geometry.fx_px * geometry.baseline_mm / (high + geometry.doffs_px) \
         if high + geometry.doffs_px > 0 else None
+    log.debug("depth range found by the coarse pass: disparities %.2f-%.2f px", low, high)
     info = {"source": "auto", "depth_range_mm": [near, far],
             "disparity_band_px": [float(low), float(high)], **found.to_dict()}
     return found.search, info

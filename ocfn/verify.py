@@ -32,6 +32,8 @@ Measured on the virtual rig in ``docs/pipeline.md``.
 
 from __future__ import annotations
 
+import logging
+
 import cv2
 import numpy as np
 
@@ -41,6 +43,8 @@ from ocfn.pool import halo, shared_pool, strips
 from ocfn.refine.prefilter import prefilter_pair
 
 __all__ = ["VerifyParams", "distinct_matches", "match_ratio"]
+
+log = logging.getLogger(__name__)
 
 _STRIP = 128  # rows per work item of the costs (plus half a window either side)
 
@@ -217,4 +221,8 @@ def distinct_matches(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     ratio = match_ratio(left, right, disparity, params, prefiltered=prefiltered)
     out = np.array(disparity, dtype=np.float32, copy=True)
     out[~(ratio <= np.float32(params.max_ratio))] = np.nan
+    if log.isEnabledFor(logging.DEBUG):
+        before = int(np.count_nonzero(np.isfinite(disparity)))
+        log.debug("distinct_matches: %d of %d matches dropped (ratio above %g)",
+                  before - int(np.count_nonzero(np.isfinite(out))), before, params.max_ratio)
     return out

@@ -15,6 +15,7 @@ Three backends, chosen by a spec string (``PipelineOptions.mono``, ``ocfn depth 
 
 from __future__ import annotations
 
+import logging
 import os
 
 from ocfn.errors import ModelError
@@ -35,6 +36,8 @@ __all__ = [
     "preprocess",
 ]
 
+log = logging.getLogger(__name__)
+
 
 def load_mono(spec: str) -> MonoDepth:
     """The prior a spec names: ``"guided"``, ``"none"``, ``"onnx:PATH"`` or ``"onnx"``.
@@ -52,6 +55,7 @@ def load_mono(spec: str) -> MonoDepth:
         path = spec[5:] if spec.startswith("onnx:") else ""
         if not path:
             path = os.environ.get(MODEL_ENV, "")
+            log.debug("mono 'onnx': the model path from %s: %r", MODEL_ENV, path)
             if not path:
                 raise ModelError(
                     f"mono 'onnx' needs a model: give 'onnx:PATH' or set {MODEL_ENV} to the path "

@@ -18,8 +18,10 @@ The onnxruntime session is created once per model file and cached.
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
+import time
 from pathlib import Path
 
 import cv2
@@ -29,6 +31,8 @@ from ocfn.errors import ModelError
 from ocfn.mono.base import as_grey_float
 
 __all__ = ["MODEL_ENV", "OnnxPrior", "clear_session_cache", "preprocess", "network_size"]
+
+log = logging.getLogger(__name__)
 
 #: environment variable holding the model path for the bare ``"onnx"`` spec
 MODEL_ENV = "OCFN_MONO_MODEL"
@@ -97,12 +101,15 @@ def _session(path: Path):
             return cached
         options = ort.SessionOptions()
         options.log_severity_level = 3
+        began = time.perf_counter()
         try:
             session = ort.InferenceSession(
                 str(path), sess_options=options, providers=["CPUExecutionProvider"]
             )
         except Exception as exc:  # onnxruntime raises several private types for bad files
             raise ModelError(f"mono model {path} is not a loadable ONNX model: {exc}") from exc
+        log.debug("onnxruntime session for %s created in %.3f s", path,
+                  time.perf_counter() - began)
         _SESSIONS[key] = session
         return session
 
