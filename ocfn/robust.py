@@ -76,10 +76,15 @@ def huber_irls(
     coef = start
     for _ in range(iterations):
         r = residual(coef)
-        scale = mad_scale(r, centred=centred)
+        size = np.abs(r)  # computed once for the scale and the weights
+        if centred:
+            scale = _MAD_TO_SIGMA * float(np.median(np.abs(r - np.median(r))))
+        else:
+            scale = _MAD_TO_SIGMA * float(np.median(size))
         if scale <= 0:
             break
-        previous, coef = coef, solve(huber_weights(r, k * scale))
+        weights = np.minimum(1.0, k * scale / np.maximum(size, 1e-300))  # huber_weights
+        previous, coef = coef, solve(weights)
         bound = atol + rtol * np.maximum(np.abs(previous), floor)
         if np.all(np.abs(coef - previous) <= bound):
             break
