@@ -147,9 +147,10 @@ def region_noise(residual_um: np.ndarray, *, max_lag_px: int = 64) -> dict[str, 
     n = int(mask.sum())
     if n < 16:
         return None
-    ys, xs = np.nonzero(mask)
-    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
-    r, mask = r[y0:y1, x0:x1], mask[y0:y1, x0:x1]
+    from ocfn.measure import mask_bbox
+
+    x0, y0, bw, bh = mask_bbox(mask)
+    r, mask = r[y0:y0 + bh, x0:x0 + bw], mask[y0:y0 + bh, x0:x0 + bw]
     values = r[mask]
     centred = np.where(mask, r - values.mean(), 0.0)
     sigma = math.sqrt(float(np.sum(centred ** 2)) / max(n - 3, 1))
