@@ -3,25 +3,26 @@
 from __future__ import annotations
 
 import logging
+import subprocess
+import sys
 
+import cv2
 import numpy as np
 
 from ocfn.fusion import fuse
 from ocfn.refine import refine_disparity
-from tests.ocfn.synthetic import band_limited_texture
 
 
-def _pair(rng, h=48, w=96, d=12.0):
-    tex = band_limited_texture(rng)
-    yy, xx = np.mgrid[:h, :w].astype(np.float64)
-    left, right = tex(xx, yy), tex(xx + d, yy)
-    scale = 400 / left.std()
-    return [np.clip(2048 + im * scale, 0, 4095).astype(np.uint16) for im in (left, right)]
+def _pair(seed: int, h: int = 48, w: int = 96, shift: int = 12) -> tuple[np.ndarray, ...]:
+    """A 12-bit pair of blurred noise, the right view the left moved by ``shift`` px."""
+    rng = np.random.default_rng(seed)
+    tex = cv2.GaussianBlur(rng.normal(0, 1, (h, w + shift)), (0, 0), 1.5)
+    tex = 2048 + tex * (400 / tex.std())
+    return tuple(np.clip(v, 0, 4095).astype(np.uint16) for v in (tex[:, shift:], tex[:, :w]))
 
 
 def test_refinement_and_fusion_log_at_debug(caplog):
-    rng = np.random.default_rng(2)
-    left, right = _pair(rng)
+    left, right = _pair(2)
     start = np.full(left.shape, 12.2, np.float32)
     with caplog.at_level(logging.DEBUG, logger="ocfn"):
         refine_disparity(left, right, start)
@@ -34,10 +35,14 @@ def test_refinement_and_fusion_log_at_debug(caplog):
     assert {r.name for r in caplog.records} <= {"ocfn.refine.driver", "ocfn.fusion"}
 
 
-def test_nothing_is_printed_by_default(capfd):
-    rng = np.random.default_rng(3)
-    left, right = _pair(rng)
-    refine_disparity(left, right, np.full(left.shape, 12.0, np.float32))
-    out, err = capfd.readouterr()
-    assert out == "" and err == ""
-    assert not logging.getLogger("ocfn").isEnabledFor(logging.DEBUG)
+def test_nothing_is_printed_by_default():
+    # a fresh interpreter, logging as an application leaves it when it configures nothing
+    code = ("import numpy as np; from ocfn.refine import refine_disparity; "
+            "rng = np.random.default_rng(3); "
+            "left = (2048 + 400 * rng.standard_normal((48, 96))).astype(np.uint16); "
+            "right = np.roll(left, -12, axis=1); "
+            "refine_disparity(left, right, np.full(left.shape, 12.0, np.float32))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "" and done.stderr == ""
