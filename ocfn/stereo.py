@@ -232,11 +232,17 @@ def compute_disparity(left: np.ndarray, right: np.ndarray, search: DisparityRang
     invalid = raw < search.min_disparity * 16
     if params.lr_check == "full":
         # The right view's disparity: match the mirrored pair (flipped right view as the
-        # reference); disparities stay positive and the search range is the same.
+        # reference); disparities stay positive and the search range is the same. SGBM is
+        # blind in the mirrored views' first min+num columns, the right view's last ones,
+        # whose partners are left pixels seen by both views: the mirrored pair is padded
+        # there with zeros, and the columns whose blocks reach the padding's edge are dropped.
         right_matcher = _matcher(search, StereoParams(**{**params.__dict__,
                                                          "disp12_max_diff": -1}))
-        raw_r = right_matcher.compute(np.ascontiguousarray(r8[:, ::-1]),
-                                      np.ascontiguousarray(l8[:, ::-1]))[:, ::-1]
+        pad = max(0, search.min_disparity + search.num_disparities)
+        mirrored = [cv2.copyMakeBorder(np.ascontiguousarray(v[:, ::-1]), 0, 0, pad, 0,
+                                       cv2.BORDER_CONSTANT, value=0) for v in (r8, l8)]
+        raw_r = right_matcher.compute(*mirrored)[:, pad:][:, ::-1].copy()
+        raw_r[:, raw_r.shape[1] - params.block_size:] = -1 + search.min_disparity * 16
         disp_r = np.where(raw_r < search.min_disparity * 16, np.float32(np.nan),
                           raw_r.astype(np.float32) / 16)
         h, w = disp.shape

@@ -171,3 +171,17 @@ def test_params_validation():
         StereoParams(lr_check="both")
     with pytest.raises(ValueError, match="p1 < p2"):
         StereoParams(p1=40, p2=32)
+
+
+def test_the_full_left_right_check_keeps_the_right_of_the_view(rng):
+    # the right view's own pass is blind in its last min+num columns unless padded there: the
+    # left pixels whose partners lie in them are seen by both views and must keep their match
+    h, w = 80, 200
+    left, right = render(h, w, None, rng, right_disparity=np.full((h, w), 20.0))
+    search = DisparityRange(16, 32)
+    full = compute_disparity(left, right, search, StereoParams(lr_check="full"))
+    internal = compute_disparity(left, right, search, StereoParams(lr_check="internal"))
+    right_part = (slice(10, -10), slice(w - 60, w - 10))
+    assert np.isfinite(internal[right_part]).mean() > 0.95
+    assert np.isfinite(full[right_part]).mean() > 0.95
+    assert np.nanmedian(np.abs(full[right_part] - 20.0)) < 0.3
