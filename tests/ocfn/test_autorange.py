@@ -165,3 +165,39 @@ def test_a_region_confined_to_the_strip_the_right_view_misses_does_not_count(mon
     coarse[10:90, 2:35] = 20.0  # now reaching column 69 px, past the strip: seen by both views
     monkeypatch.setattr(autorange, "coarse_disparity", _fake_coarse(coarse, scale))
     assert find_search_range(None, None, geometry, limits).search.accept_px == (17.0, 63.0)
+
+
+def _shaded_pair(disparity_px: int = 100, size=(640, 480)):
+    """A fronto-parallel scene at ``disparity_px``: a textured band (columns 180-330) on a
+    surface of 1 % contrast, both views darkened by the same vignetting at the same pixel
+    coordinates (1 - 0.6 r², r = 1 at the corners) and given their own sensor noise."""
+    width, height = size
+    rng = np.random.default_rng(3)
+    texture = cv2.GaussianBlur(rng.random((height, width + disparity_px)).astype(np.float32),
+                               (0, 0), 2.0)
+    texture = (texture - texture.mean()) / texture.std()
+    contrast = np.full(texture.shape, 0.01, np.float32)
+    contrast[:, 180:330] = 0.3
+    scene = 0.6 + contrast * texture
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    r2 = ((xx - width / 2) ** 2 + (yy - height / 2) ** 2) / ((width / 2) ** 2 + (height / 2) ** 2)
+    vignetting = 1.0 - 0.6 * r2
+
+    def to12(view):
+        noisy = view * vignetting + rng.normal(0.0, 0.003, view.shape)
+        return np.clip(np.round(noisy * 3000 + 200), 0, 4095).astype(np.uint16)
+
+    # the left pixel x sees the scene point x, the right pixel x the point x + disparity
+    return to12(scene[:, :width]), to12(scene[:, disparity_px:disparity_px + width])
+
+
+@pytest.mark.xfail(strict=True, reason="open (issue 10): shading common to both views matches "
+                   "at d ~ 0 on the weakly textured surface and the band reaches down to 0; no "
+                   "method-derived coarse filter evaluated so far removes it without costing "
+                   "another scene its ground truth's range (docs/pipeline.md)")
+def test_common_vignetting_does_not_pull_the_band_down_to_zero():
+    left, right = _shaded_pair(100)
+    found = find_search_range(left, right, rectified_geometry(_cal()), {})
+    low, high = found.search.accept_px
+    assert low <= 100.0 <= high
+    assert low > 50.0  # the scene is at 100 px: nothing in it lies near infinity
