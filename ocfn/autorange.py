@@ -39,6 +39,7 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -122,7 +123,9 @@ class AutoRange:
             "coarse_matches": self.matches,
             "coarse_min_region_px": self.min_region_coarse_px,
             "found_px": [float(v) for v in self.found_px] if self.found_px else None,
-            "band_px": [float(v) for v in self.search.accept_px],
+            "band_px": [float(v) for v in (self.search.accept_px
+                                              or (self.search.min_disparity,
+                                                  self.search.max_disparity))],
             "coarse_time_s": self.time_s,
             "coarse_inside_fraction": self.inside_fraction,
             "note": self.note,
@@ -263,8 +266,9 @@ def find_search_range(left: np.ndarray, right: np.ndarray, geometry: StereoGeome
         band = (allowed[0], min(allowed[1], allowed[0] + MAX_NUM_DISPARITIES - 2 * margin_px - 16))
         note = (f"coarse pass at 1/{scale} scale found only {values.size} matches (need "
                 f"{needed}): searching the whole allowed interval")
-    common = dict(allowed_px=allowed, scale=scale, found_px=found, matches=int(values.size),
-                  note=note, min_region_coarse_px=min_region_coarse)
+    common: dict[str, Any] = dict(allowed_px=allowed, scale=scale, found_px=found,
+                                  matches=int(values.size), note=note,
+                                  min_region_coarse_px=min_region_coarse)
     if given is not None:
         low, high = given.accept_px or (given.min_disparity, given.max_disparity)
         slack = COARSE_UNCERTAINTY_PX * scale

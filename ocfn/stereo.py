@@ -196,7 +196,7 @@ def prepare_pair(left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.nd
 
 def _matcher(search: DisparityRange, params: StereoParams, channels: int = 1):
     area = channels * params.block_size ** 2
-    return cv2.StereoSGBM_create(
+    return cv2.StereoSGBM.create(
         minDisparity=search.min_disparity, numDisparities=search.num_disparities,
         blockSize=params.block_size, P1=int(round(params.p1 * area)),
         P2=int(round(params.p2 * area)), disp12MaxDiff=params.disp12_max_diff,
@@ -314,7 +314,7 @@ def _local_std(image: np.ndarray, size: int) -> np.ndarray:
     f = image.astype(np.float32)
     mean = cv2.blur(f, (size, size), borderType=cv2.BORDER_REFLECT)
     sq = cv2.blur(f * f, (size, size), borderType=cv2.BORDER_REFLECT)
-    sq -= mean * mean
+    np.subtract(sq, mean * mean, out=sq)
     np.maximum(sq, 0, out=sq)
     return np.sqrt(sq)
 
