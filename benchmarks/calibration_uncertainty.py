@@ -1,21 +1,19 @@
 """Calibration uncertainties against the spread of repeated calibrations on the virtual rig.
 
-Repeats a calibration of the virtual rig ``--seeds`` times, each with its own sensor-noise seed,
-and calibrates each set with ``inspection.calibrate``. With ``--jitter MM`` (default 0.5) each
-repetition also moves every board pose by a random shift of up to that many mm (and up to
-2 × that many degrees of tilt), as a person repeating a calibration would; with ``--jitter 0``
-the poses are rendered once and only the sensor noise changes. For each parameter it prints the
-standard deviation of the fitted values over the repetitions beside the mean of the standard
-uncertainty each fit records in
-``metadata.uncertainty`` (Gauss-Newton covariance of the joint fit) and their ratio. The issue's
-bar: every ratio within a factor 1.5.
+A repeated calibration on a bench re-captures the board: each repetition here is its own capture
+session, drawn from its seed: the sensor noise, and small moves of every board pose (a random
+shift of up to ``--jitter`` mm, default 0.5, and a tilt of up to 2 × that many degrees, as a hand
+or a robot re-placing the board would make). ``--jitter 0`` keeps the poses and changes only the
+sensor noise: then the error the rendering fixes to each corner (texel sampling, printed grain)
+comes back with every seed and the spread leaves it out. Each set is calibrated with
+``inspection.calibrate``; for each parameter the standard deviation of the fitted values over the
+repetitions is printed beside the mean of the standard uncertainty each fit states in
+``metadata.uncertainty`` (frame-clustered covariance) and beside the Gauss-Newton one recorded
+with it, with their ratios and the 95 % interval of the stated ratio from the spread's own
+sampling (χ² with repetitions − 1 degrees of freedom). The issue's bar: within a factor 1.5.
 
-    python benchmarks/calibration_uncertainty.py [--seeds 12] [--poses 16] [--jitter 0.5]
-                                                 [--scene charuco-board]
-
-Where only the noise seed changes the recorded σ stand 1.6-3x above the spread: a rendered
-board's corners carry an error fixed by the rendering (texel sampling, printed grain) about as
-large as the sensor noise's, which repeats with every seed; moving the board re-draws it.
+    python benchmarks/calibration_uncertainty.py [--seeds 24] [--poses 16] [--jitter 0.5]
+                                                 [--scene charuco-board] [--fit-k3] [--workers 2]
 """
 
 from __future__ import annotations
@@ -24,6 +22,7 @@ import argparse
 import sys
 import time
 
+import cv2
 import numpy as np
 
 
@@ -37,6 +36,9 @@ def quantities(cal) -> dict[str, float]:
         K = getattr(cal, view).K
         out |= {f"{view}.fx_px": K[0, 0], f"{view}.fy_px": K[1, 1], f"{view}.cx_px": K[0, 2],
                 f"{view}.cy_px": K[1, 2], f"{view}.k1": getattr(cal, view).dist[0]}
+    rvec = cv2.Rodrigues(np.asarray(cal.R, np.float64))[0].ravel()
+    for i, axis in enumerate("xyz"):
+        out[f"rvec_{axis}_mrad"] = 1e3 * rvec[i]
     for i, axis in enumerate("xyz"):
         out[f"T_{axis}_mm"] = cal.T[i]
     return out
@@ -50,6 +52,8 @@ def sigmas(u: dict) -> dict[str, float]:
         out |= {f"{view}.fx_px": v["fx_px"], f"{view}.fy_px": v["fy_px"],
                 f"{view}.cx_px": v["cx_px"], f"{view}.cy_px": v["cy_px"],
                 f"{view}.k1": v["dist"][0]}
+    for i, axis in enumerate("xyz"):
+        out[f"rvec_{axis}_mrad"] = 1e3 * u["rvec_rad"][i]
     for i, axis in enumerate("xyz"):
         out[f"T_{axis}_mm"] = u["T_mm"][i]
     return out
@@ -68,65 +72,85 @@ def jittered(scene, rng: np.random.Generator, jitter_mm: float):
     return replace(scene, poses=poses)
 
 
-def repeated(scene: str, poses: int, seeds: int, board, jitter_mm: float = 0.0
-             ) -> tuple[list, list]:
-    """Fitted quantities and recorded σ for each repetition (noise seed, moved poses)."""
+def one_repetition(scene: str, poses: int, seed: int, *, board, jitter_mm: float, fit_k3: bool
+                   ) -> tuple[dict, dict, dict]:
+    """One repetition: its own capture session (noise seed; poses moved when ``jitter_mm``)."""
     from inspection.calibrate import Layout, calibrate_stereo
     from inspection.cameras import VirtualRig
 
     rig = VirtualRig(scene, seed=0)
     n = min(poses, len(rig.scene.poses))
-    irradiance = [rig.render(frame_index=i)[0] for i in range(n)] if not jitter_mm else None
-    layout = Layout.from_calibration(rig.calibration)
-    values, recorded = [], []
-    for seed in range(seeds):
-        rng = np.random.default_rng(1000 + seed)
-        if jitter_mm:
-            moved = VirtualRig(jittered(rig.scene, rng, jitter_mm), seed=0)
-            irr_now = [moved.render(frame_index=i)[0] for i in range(n)]
-        else:
-            irr_now = irradiance
-        frames = [(f"pose{i:02d}", rig.sensor.expose(irr, exposure_ms=rig.exposure_ms,
-                                                       gain=rig.gain, rng=rng))
-                  for i, irr in enumerate(irr_now)]
-        fit = calibrate_stereo(frames, board=board, layout=layout)
-        values.append(quantities(fit.calibration))
-        recorded.append(sigmas(fit.calibration.metadata["uncertainty"]))
-    return values, recorded
+    rng = np.random.default_rng(1000 + seed)
+    shown = VirtualRig(jittered(rig.scene, rng, jitter_mm), seed=0) if jitter_mm else rig
+    frames = [(f"pose{i:02d}", rig.sensor.expose(shown.render(frame_index=i)[0],
+                                                  exposure_ms=rig.exposure_ms, gain=rig.gain,
+                                                  rng=rng))
+              for i in range(n)]
+    fit = calibrate_stereo(frames, board=board, layout=Layout.from_calibration(rig.calibration),
+                           fit_k3=fit_k3)
+    u = fit.calibration.metadata["uncertainty"]
+    return quantities(fit.calibration), sigmas(u), sigmas(u["gauss_newton"])
+
+
+def ratio_interval(ratio: float, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Interval of σ / spread from the spread's own sampling: (n−1) s²/σ² ~ χ²(n−1)."""
+    from scipy.stats import chi2
+
+    a = (1 - level) / 2
+    return (ratio * float(np.sqrt(chi2.ppf(a, n - 1) / (n - 1))),
+            ratio * float(np.sqrt(chi2.ppf(1 - a, n - 1) / (n - 1))))
 
 
 def main(argv: list[str] | None = None) -> int:
+    from concurrent.futures import ProcessPoolExecutor
+    from functools import partial
+
     from inspection.calibrate import make_board
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=12)
+    parser.add_argument("--seeds", type=int, default=24)
     parser.add_argument("--poses", type=int, default=16)
     parser.add_argument("--jitter", type=float, default=0.5, metavar="MM",
                         help="move each pose by up to this much per repetition (0: fixed poses)")
     parser.add_argument("--scene", default="calibration-board",
                         choices=("calibration-board", "charuco-board"))
+    parser.add_argument("--fit-k3", action="store_true", help="fit k3 too")
+    parser.add_argument("--workers", type=int, default=1, help="repetitions run in parallel")
     args = parser.parse_args(argv)
     board = (make_board("9x6", square_mm=4.0) if args.scene == "calibration-board" else
              make_board("charuco:11x8", square_mm=4.0, marker_mm=3.0, dictionary="DICT_5X5_100"))
     t0 = time.perf_counter()
-    values, recorded = repeated(args.scene, args.poses, args.seeds, board, args.jitter)
-    print(f"{args.scene}, {args.poses} poses, {args.seeds} noise seeds, poses moved by up to "
-          f"{args.jitter:g} mm / {2 * args.jitter:g}° per repetition, "
-          f"{time.perf_counter() - t0:.0f} s\n")
-    print("| quantity | mean fitted | spread (std over seeds) | recorded σ (mean) | ratio |")
-    print("|---|---:|---:|---:|---:|")
-    ratios = []
+    run = partial(one_repetition, args.scene, args.poses, board=board, jitter_mm=args.jitter,
+                  fit_k3=args.fit_k3)
+    if args.workers > 1:
+        with ProcessPoolExecutor(args.workers) as pool:
+            reps = list(pool.map(run, range(args.seeds)))
+    else:
+        reps = [run(seed) for seed in range(args.seeds)]
+    values, recorded, gauss = (list(x) for x in zip(*reps, strict=True))
+    n = args.seeds
+    print(f"{args.scene}, {args.poses} poses, {n} repetitions (noise seed; poses moved by up to "
+          f"{args.jitter:g} mm / {2 * args.jitter:g}° each), k3 "
+          f"{'fitted' if args.fit_k3 else 'fixed'}, {time.perf_counter() - t0:.0f} s\n")
+    print("| quantity | mean fitted | spread (std) | σ stated (clustered) | ratio | 95 % interval "
+          "| σ Gauss-Newton | ratio |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    inside = inside_gn = 0
     for key in values[0]:
         v = np.array([q[key] for q in values])
         s = np.array([q[key] for q in recorded])
+        g = np.array([q[key] for q in gauss])
         spread = float(v.std(ddof=1))
         ratio = float(s.mean()) / spread if spread > 0 else float("inf")
-        ratios.append(ratio)
-        print(f"| {key} | {v.mean():.6g} | {spread:.3g} | {s.mean():.3g} | {ratio:.2f} |")
-    inside = sum(1 / 1.5 <= r <= 1.5 for r in ratios)
-    print(f"\n{inside} of {len(ratios)} ratios within a factor 1.5 (sample std over "
-          f"{args.seeds} seeds is itself uncertain by about "
-          f"{100 / np.sqrt(2 * (args.seeds - 1)):.0f} %)")
+        ratio_gn = float(g.mean()) / spread if spread > 0 else float("inf")
+        lo, hi = ratio_interval(ratio, n)
+        inside += 1 / 1.5 <= ratio <= 1.5
+        inside_gn += 1 / 1.5 <= ratio_gn <= 1.5
+        print(f"| {key} | {v.mean():.6g} | {spread:.3g} | {s.mean():.3g} | {ratio:.2f} | "
+              f"{lo:.2f}–{hi:.2f} | {g.mean():.3g} | {ratio_gn:.2f} |")
+    print(f"\nwithin a factor 1.5: clustered {inside} of {len(values[0])}, Gauss-Newton "
+          f"{inside_gn} of {len(values[0])} (the spread over {n} repetitions is itself "
+          f"uncertain by about {100 / np.sqrt(2 * (n - 1)):.0f} % (1 σ))")
     return 0
 
 

@@ -68,14 +68,16 @@ def reference(images: list[tuple[np.ndarray, np.ndarray]], inner=(9, 6)) -> dict
             "left_fx": K1[0, 0], "left_fy": K1[1, 1], "right_fx": K2[0, 0], "right_fy": K2[1, 1]}
 
 
-def ours(images: list[tuple[np.ndarray, np.ndarray]], names: list[str]) -> tuple[dict, object]:
+def ours(images: list[tuple[np.ndarray, np.ndarray]], names: list[str],
+         fit_k3: bool | None = None) -> tuple[dict, object]:
     """``inspection.calibrate`` on the same pairs (the views side by side, as --left/--right)."""
-    from inspection.calibrate import Layout, calibrate_stereo, make_board
+    from inspection.calibrate import FIT_K3, Layout, calibrate_stereo, make_board
 
     h, w = images[0][0].shape
     layout = Layout((2 * w, h), (0, 0, w, h), (w, 0, w, h), 0.0024)
     fit = calibrate_stereo(list(zip(names, images, strict=True)),
-                           board=make_board("9x6", square_mm=1.0), layout=layout)
+                           board=make_board("9x6", square_mm=1.0), layout=layout,
+                           fit_k3=FIT_K3 if fit_k3 is None else fit_k3)
     cal = fit.calibration
     return {"pairs": len(fit.per_frame), "rms_px": fit.rms_px, "baseline": cal.baseline_mm,
             "left_fx": cal.left.K[0, 0], "left_fy": cal.left.K[1, 1],
@@ -85,6 +87,8 @@ def ours(images: list[tuple[np.ndarray, np.ndarray]], names: list[str]) -> tuple
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default=None, help="folder with left01.jpg .. right14.jpg")
+    parser.add_argument("--k3", choices=("default", "fit", "fix"), default="default",
+                        help="fit k3 or hold it at 0 (default: inspection.calibrate's default)")
     args = parser.parse_args(argv)
     folder = locate(args.data)
     if folder is None:
@@ -98,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
     ref = reference(images)
     t_ref = time.perf_counter() - t0
     t0 = time.perf_counter()
-    got, fit = ours(images, [a.name for a, _ in files])
+    got, fit = ours(images, [a.name for a, _ in files],
+                    None if args.k3 == "default" else args.k3 == "fit")
     t_ours = time.perf_counter() - t0
     u = fit.calibration.metadata["uncertainty"]
     print(f"{len(files)} pairs from {folder}; reference {t_ref:.1f} s, ocfn calibrate "
@@ -111,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
     for key in ("pairs", "rms_px", "baseline", "left_fx", "left_fy", "right_fx", "right_fy"):
         s = f" ± {sig[key]:.3g}" if key in sig else ""
         print(f"| {key} | {ref[key]:.5g} | {got[key]:.5g}{s} | {got[key] / ref[key]:.4f} |")
-    print(f"\nframes failed: {[f['name'] for f in fit.failed] or 'none'}")
+    print(f"\nframes failed: {[f['name'] for f in fit.failed] or 'none'}; "
+          f"{fit.calibration.metadata['fit']['method']}")
     return 0
 
 

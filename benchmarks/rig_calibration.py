@@ -6,7 +6,7 @@ each recovered quantity beside the rig's exact value. The issue's bar: baseline 
 0.2 %, RMS reprojection error below 0.3 px.
 
     python benchmarks/rig_calibration.py [--seed 3] [--poses 16] [--frames-out DIR]
-                                         [--scene charuco-board]
+                                         [--scene charuco-board] [--k3 fit|fix]
 
 ``--scene charuco-board`` does the same with the 11 × 8-square ChArUco board (DICT_5X5_100,
 4 mm squares, 3 mm markers) at the same poses.
@@ -24,7 +24,7 @@ import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
-    from inspection.calibrate import Layout, calibrate_stereo, make_board
+    from inspection.calibrate import FIT_K3, Layout, calibrate_stereo, make_board
     from inspection.cameras import VirtualRig
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -33,6 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames-out", type=Path, default=None, metavar="DIR")
     parser.add_argument("--scene", default="calibration-board",
                         choices=("calibration-board", "charuco-board"))
+    parser.add_argument("--k3", choices=("default", "fit", "fix"), default="default",
+                        help="fit k3 or hold it at 0 (default: inspection.calibrate's default)")
     args = parser.parse_args(argv)
 
     rig = VirtualRig(args.scene, seed=args.seed)
@@ -47,7 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         for name, frame in frames:
             cv2.imwrite(str(args.frames_out / name), frame)
     t0 = time.perf_counter()
-    fit = calibrate_stereo(frames, board=board, layout=Layout.from_calibration(rig.calibration))
+    fit_k3 = FIT_K3 if args.k3 == "default" else args.k3 == "fit"
+    fit = calibrate_stereo(frames, board=board, layout=Layout.from_calibration(rig.calibration),
+                           fit_k3=fit_k3)
     fit_s = time.perf_counter() - t0
     cal, ref = fit.calibration, rig.calibration
 
@@ -60,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     rot_true = np.degrees(np.linalg.norm(cv2.Rodrigues(ref.R)[0]))
     rot_err = np.degrees(np.linalg.norm(cv2.Rodrigues(cal.R @ ref.R.T)[0]))
     print(f"{args.scene}, {n} poses, seed {args.seed}: rendered in {render_s:.1f} s, "
-          f"fitted in {fit_s:.1f} s; "
+          f"fitted in {fit_s:.1f} s (k3 {'fitted' if fit_k3 else 'fixed'}); "
           f"failed frames: {[f['name'] for f in fit.failed] or 'none'}\n")
     print("| quantity | rig (exact) | fitted | error | error % |")
     print("|---|---:|---:|---:|---:|")

@@ -135,7 +135,7 @@ def _read(files: list[Path], unreadable: list[dict[str, str]]) -> dict[Path, obj
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``ocfn calibrate``; 0 when written, 1 when the fit fails the RMS gate."""
-    from inspection.calibrate import Layout, calibrate_stereo, make_board
+    from inspection.calibrate import Layout, calibrate_stereo, make_board, rms_gate
     from ocfn.calibration import load_calibration, save_calibration
 
     board = make_board(args.board, square_mm=args.square, marker_mm=args.marker,
@@ -226,11 +226,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"fx left {cal.left.K[0, 0]:.2f} ± {u['left']['fx_px']:.2f} px, right "
           f"{cal.right.K[0, 0]:.2f} ± {u['right']['fx_px']:.2f} px; baseline "
           f"{cal.baseline_mm:.4f} ± {u['baseline_mm']:.4f} mm (standard uncertainties)")
-    if fit.rms_px > args.max_rms_px:
-        worst = ", ".join(f"{f['name']} ({max(f['left_rms_px'], f['right_rms_px']):.3g} px)"
-                          for f in fit.worst(3))
-        message = (f"the fit's RMS reprojection error {fit.rms_px:.3g} px is above "
-                   f"--max-rms-px {args.max_rms_px:g}; worst frames: {worst}")
+    message = rms_gate(fit, args.max_rms_px, limit="--max-rms-px")
+    if message is not None:
         if not args.force:
             print(f"error: {message}; no calibration written (check the board size and the "
                   "frames, or pass --force to write it anyway)", file=sys.stderr)

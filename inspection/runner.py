@@ -211,12 +211,13 @@ def solve_calibration(ctx: RunContext) -> dict[str, Any]:
     """Calibrate from the run's board frames (``inspection.calibrate``) into ``calibrated.json``.
 
     Returns the fit's summary for the manifest: RMS reprojection error, frames used and failed,
-    and the baseline and fx found beside those of the calibration the run started with.
+    and the baseline and fx found beside those of the calibration the run started with. A fit
+    above the RMS limit (``rms_gate``, as ``ocfn calibrate``) writes no file and says why.
     """
-    from inspection.calibrate import Layout, calibrate_stereo
+    from inspection.calibrate import Layout, calibrate_stereo, rms_gate
     from inspection.errors import CameraError
     from inspection.store import read_frame
-    from ocfn.calibration import save_calibration
+    from ocfn.calibration import DEFAULT_MAX_RMS_PX, save_calibration
 
     spec = ctx.recipe.protocol
     frames = [(path, read_frame(ctx.store.path(path)))
@@ -226,6 +227,10 @@ def solve_calibration(ctx: RunContext) -> dict[str, Any]:
                                layout=Layout.from_calibration(ctx.calibration))
     except CameraError as exc:
         return {"rms_px": None, "error": str(exc), "frames_used": 0}
+    gate = rms_gate(fit, DEFAULT_MAX_RMS_PX)
+    if gate is not None:
+        return {"rms_px": None, "error": f"{gate}; no calibrated.json written",
+                "frames_used": len(fit.used), "failed": fit.failed}
     save_calibration(fit.calibration, ctx.store.path("calibrated.json"))
     ref, new = ctx.calibration, fit.calibration
     fx_ref, fx_new = float(ref.left.K[0][0]), float(new.left.K[0][0])
