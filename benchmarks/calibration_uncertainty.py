@@ -128,13 +128,17 @@ def main(argv: list[str] | None = None) -> int:
     else:
         reps = [run(seed) for seed in range(args.seeds)]
     values, recorded, gauss = (list(x) for x in zip(*reps, strict=True))
+    from inspection.cameras import VirtualRig
+
+    truth = quantities(VirtualRig(args.scene).calibration)
     n = args.seeds
     print(f"{args.scene}, {args.poses} poses, {n} repetitions (noise seed; poses moved by up to "
           f"{args.jitter:g} mm / {2 * args.jitter:g}° each), k3 "
           f"{'fitted' if args.fit_k3 else 'fixed'}, {time.perf_counter() - t0:.0f} s\n")
-    print("| quantity | mean fitted | spread (std) | σ stated (clustered) | ratio | 95 % interval "
-          "| σ Gauss-Newton | ratio |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("| quantity | rig (exact) | mean fitted | spread (std) | RMS error vs rig | σ stated "
+          "(clustered) | σ / spread | 95 % interval | σ / RMS error | σ Gauss-Newton | GN / spread "
+          "|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     inside = inside_gn = 0
     for key in values[0]:
         v = np.array([q[key] for q in values])
@@ -144,10 +148,12 @@ def main(argv: list[str] | None = None) -> int:
         ratio = float(s.mean()) / spread if spread > 0 else float("inf")
         ratio_gn = float(g.mean()) / spread if spread > 0 else float("inf")
         lo, hi = ratio_interval(ratio, n)
+        rms_err = float(np.sqrt(np.mean((v - truth[key]) ** 2)))
         inside += 1 / 1.5 <= ratio <= 1.5
         inside_gn += 1 / 1.5 <= ratio_gn <= 1.5
-        print(f"| {key} | {v.mean():.6g} | {spread:.3g} | {s.mean():.3g} | {ratio:.2f} | "
-              f"{lo:.2f}–{hi:.2f} | {g.mean():.3g} | {ratio_gn:.2f} |")
+        print(f"| {key} | {truth[key]:.6g} | {v.mean():.6g} | {spread:.3g} | {rms_err:.3g} | "
+              f"{s.mean():.3g} | {ratio:.2f} | {lo:.2f}–{hi:.2f} | {s.mean() / rms_err:.2f} | "
+              f"{g.mean():.3g} | {ratio_gn:.2f} |")
     print(f"\nwithin a factor 1.5: clustered {inside} of {len(values[0])}, Gauss-Newton "
           f"{inside_gn} of {len(values[0])} (the spread over {n} repetitions is itself "
           f"uncertain by about {100 / np.sqrt(2 * (n - 1)):.0f} % (1 σ))")
