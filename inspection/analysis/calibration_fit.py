@@ -27,10 +27,11 @@ def solve_calibration(store: RunStore, spec: CaptureSpec, reference: Calibration
     -------
     dict
         The fit's summary for the manifest: RMS reprojection error (px), frames used and failed,
-        and the baseline (mm) and fx (px) found beside those of ``reference``.
+        and the baseline (mm) and fx (px) found beside those of ``reference``. A fit above the
+        RMS limit (``rms_gate``, as ``ocfn calibrate``) writes no file and says why.
     """
-    from inspection.calibrate import Layout, calibrate_stereo
-    from ocfn.calibration import save_calibration
+    from inspection.calibrate import Layout, calibrate_stereo, rms_gate
+    from ocfn.calibration import DEFAULT_MAX_RMS_PX, save_calibration
 
     frames = [(path, read_frame(store.path(path)))
               for entry in store.manifest["steps"] for path in entry.get("frames", [])]
@@ -39,6 +40,10 @@ def solve_calibration(store: RunStore, spec: CaptureSpec, reference: Calibration
                                layout=Layout.from_calibration(reference))
     except CameraError as exc:
         return {"rms_px": None, "error": str(exc), "frames_used": 0}
+    gate = rms_gate(fit, DEFAULT_MAX_RMS_PX)
+    if gate is not None:  # above the RMS limit, as ``ocfn calibrate``: no file, and why
+        return {"rms_px": None, "error": f"{gate}; no {runformat.CALIBRATED} written",
+                "frames_used": len(fit.used), "failed": fit.failed}
     save_calibration(fit.calibration, store.path(runformat.CALIBRATED))
     new = fit.calibration
     fx_ref, fx_new = float(reference.left.K[0][0]), float(new.left.K[0][0])
