@@ -7,10 +7,12 @@ run can be reported again; it never drives hardware.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import platform
 import shutil
 import tempfile
+import time
 from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
@@ -35,6 +37,8 @@ from reports.pdf import (
 from reports.pdf import write_pdf as _write_pdf
 from reports.publish import check_target, move_in, place
 from reports.render3d import RenderOutcome, render_meshes
+
+log = logging.getLogger(__name__)
 
 TITLE = "OCFN Inspect acceptance report"
 
@@ -368,9 +372,11 @@ def build_report(run_dir: str | Path, *, operator: str | None = None,
     ReportError
         The run folder is missing, broken or breaks the contract.
     """
+    start = time.perf_counter()
     run = load_run(run_dir)
     target = Path(out) if out is not None else run.path / "report.pdf"
     check_target(target, run.path)
+    log.info("building the report of %s into %s", run.path, target)
     # everything is built into a hidden staging folder inside the run folder and moved in only
     # once the PDF exists: a failure leaves the run folder exactly as it was
     staging = Path(tempfile.mkdtemp(prefix=".report-", dir=run.path))
@@ -378,6 +384,9 @@ def build_report(run_dir: str | Path, *, operator: str | None = None,
         with tempfile.TemporaryDirectory(prefix="ocfn-report-") as scratch:
             assets = build_assets(run, Path(scratch), dest=staging)
             outcome = render_meshes(assets.jobs)
+        log.info("3D views: %d of %d rendered in %.1f s%s", len(outcome.rendered),
+                 len(assets.jobs), outcome.seconds,
+                 "" if outcome.ok else f" ({outcome.reason})")
         run.warnings.extend(assets.warnings)
         who = resolve_operator(run, operator)
         built = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
@@ -394,6 +403,7 @@ def build_report(run_dir: str | Path, *, operator: str | None = None,
         place(pdf, target)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+    log.info("report written: %s (%.1f s)", target, time.perf_counter() - start)
     return target
 
 

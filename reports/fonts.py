@@ -11,9 +11,12 @@ Characters no font has stay as they are and are counted in :data:`MISSING`.
 
 from __future__ import annotations
 
+import logging
 import os
 from functools import cache
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 #: (reportlab font name, candidate files) in the order they are tried
 FALLBACKS: tuple[tuple[str, tuple[str, ...]], ...] = (
@@ -60,13 +63,16 @@ def _fonts() -> tuple[tuple[str, frozenset[int]], ...]:
     for name, candidates in FALLBACKS:
         path = _find(candidates)
         if path is None:
+            log.debug("fallback font %s: none of %s found", name, ", ".join(candidates))
             continue
         try:
             font = TTFont(name, str(path), subfontIndex=0) if path.suffix == ".ttc" \
                 else TTFont(name, str(path))
-        except (TTFError, OSError):
+        except (TTFError, OSError) as exc:
+            log.warning("fallback font %s at %s not usable: %s", name, path, exc)
             continue
         pdfmetrics.registerFont(font)
+        log.debug("fallback font %s: %s", name, path)
         found.append((name, frozenset(font.face.charToGlyph)))
     return tuple(found)
 

@@ -15,12 +15,15 @@ why and the report shows its 2D maps instead.
 from __future__ import annotations
 
 import functools
+import logging
 import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 #: environment variable that turns the 3D views off (``0``, ``off``, ``false`` or ``no``)
 DISABLE_VARIABLE = "OCFN_REPORT_3D"
@@ -310,7 +313,9 @@ def render_meshes(jobs: list[RenderJob], *, width: int = 720,
     for job in jobs:
         try:
             _render_one(job, width, height)
+            log.debug("rendered %s", Path(job.out).name)
         except (ValueError, OSError, RuntimeError, MemoryError) as exc:
+            log.warning("3D view %s not rendered: %s", Path(job.out).name, exc)
             failures.append(f"{Path(job.out).name}: {exc}")
     rendered = [j.out for j in jobs if Path(j.out).is_file()]
     elapsed = time.perf_counter() - start
