@@ -145,7 +145,9 @@ def register(subparsers) -> None:
                        help="serial port path, serial://PATH, sim://[?options] or spy://URL")
         p.add_argument("--actuator", default="Z925", help="actuator profile (default Z925)")
         p.set_defaults(func=func)
-    actions["move"].add_argument("position_mm", type=_finite_mm, metavar="POSITION_MM")
+    actions["move"].add_argument("position_mm", type=_finite_mm, metavar="POSITION_MM",
+                                 help="target position in mm from home (with --relative: the "
+                                      "distance, + = forward)")
     actions["move"].add_argument("--relative", action="store_true",
                                  help="move by POSITION_MM instead")
     actions["stop"].add_argument("--profiled", action="store_true",
@@ -153,16 +155,20 @@ def register(subparsers) -> None:
 
     p = sub.add_parser("serve-sim", help="serve a simulated KDC101 + PT1-Z9 on a pseudo-terminal")
     p.add_argument("--link", required=True, help="symlink to create, pointing at the pty")
-    p.add_argument("--actuator", default="Z925")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--noise-um", type=float, default=0.0, help="position noise at rest, µm")
-    p.add_argument("--backlash-um", type=float, default=0.0)
+    p.add_argument("--actuator", default="Z925",
+                   help="actuator profile to simulate (default Z925)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the position noise and of the link faults (default 0)")
+    p.add_argument("--noise-um", type=float, default=0.0,
+                   help="standard deviation of the position at rest, µm (default 0)")
+    p.add_argument("--backlash-um", type=float, default=0.0,
+                   help="backlash between the actuator and the stage, µm (default 0)")
     p.add_argument("--time-scale", type=float, default=1.0,
                    help="simulated seconds per real second (default 1: real time)")
     p.add_argument("--start-mm", type=float, default=3.0,
-                   help="power-up position, mm from the reverse limit switch")
+                   help="power-up position, mm from the reverse limit switch (default 3)")
     p.add_argument("--fault-rate", type=float, default=0.0,
-                   help="probability that a frame is corrupted, cut or delayed")
+                   help="probability that a frame is corrupted, cut or delayed (default 0)")
     p.set_defaults(func=_serve_sim)
 
 

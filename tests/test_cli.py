@@ -40,3 +40,36 @@ def test_module_entry_point_prints_version() -> None:
         check=True,
     )
     assert out.stdout.startswith("ocfn ")
+
+
+def _options(parser, path=("ocfn",)):
+    """Every (command path, option) of ``parser`` and its sub-parsers."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _options(sub, (*path, name))
+        else:
+            yield path, action
+
+
+def test_every_option_with_a_default_states_it_in_its_help() -> None:
+    import argparse
+
+    missing = []
+    for path, action in _options(cli.build_parser()):
+        if (action.default is None or action.default is False or action.default == []
+                or action.default is argparse.SUPPRESS or not action.option_strings):
+            continue
+        if "default" not in (action.help or ""):
+            missing.append(f"{' '.join(path)} {action.option_strings[0]}")
+    assert missing == []
+
+
+def test_every_positional_argument_has_a_help() -> None:
+    undocumented = [f"{' '.join(path)} {action.dest}"
+                    for path, action in _options(cli.build_parser())
+                    if not action.option_strings and action.help is None
+                    and action.nargs != 0 and action.dest not in ("command", "stage_command")]
+    assert undocumented == []
