@@ -25,8 +25,8 @@ INTERRUPTED = 130
 #: (code, meaning) in the order of the README's table
 TABLE: tuple[tuple[int, str], ...] = (
     (OK, "done; a run's verdict is PASS"),
-    (FAIL, "a run's verdict is FAIL (or INCOMPLETE), its report could not be built, or a dry "
-           "run found a plan that cannot succeed"),
+    (FAIL, "a run's verdict is not PASS (FAIL, NOT CONCLUSIVE or INCOMPLETE), its report could "
+           "not be built, or a dry run found a plan that cannot succeed"),
     (BAD_INPUT, "bad input: a file, a field or an argument is wrong"),
     (LIMIT, "a stage target outside the travel (nothing was sent)"),
     (TIMEOUT, "a bounded wait for the hardware ran out"),
@@ -34,7 +34,8 @@ TABLE: tuple[tuple[int, str], ...] = (
     (MOTION, "a move ended away from its target"),
     (DEVICE, "the hardware reported a fault (stage controller, camera)"),
     (IO_ERROR, "an input/output error: disk full, read-only or unwritable folder"),
-    (NOT_METRIC, "ocfn depth --strict: the depth is not metric (nothing was written)"),
+    (NOT_METRIC, "the depth is not metric and ocfn depth --strict refused it (nothing was "
+                 "written)"),
     (INTERRUPTED, "interrupted (Ctrl-C or SIGTERM)"),
 )
 

@@ -73,3 +73,14 @@ def test_every_positional_argument_has_a_help() -> None:
                     if not action.option_strings and action.help is None
                     and action.nargs != 0 and action.dest not in ("command", "stage_command")]
     assert undocumented == []
+
+
+def test_the_help_epilog_keeps_each_exit_code_meaning() -> None:
+    import exitcodes
+
+    epilog = exitcodes.help_epilog()
+    assert "9 the depth is not metric" in epilog
+    assert "NOT CONCLUSIVE" in epilog
+    for code, meaning in exitcodes.TABLE:  # only a detail after a colon may be cut
+        assert f"{code} {meaning.split(':')[0]}" in epilog
+        assert len(meaning.split(":")[0].split()) >= 2
