@@ -157,7 +157,10 @@ class Checker:
     def _within(self, full: str, value: Any, check: Rule) -> bool:
         if check.choices is not None and value not in check.choices:
             choices = ", ".join(map(str, check.choices))
-            self.problem(full, f"{value!r} is not one of: {choices}",
+            close = difflib.get_close_matches(value, list(map(str, check.choices)), n=1) \
+                if isinstance(value, str) else []
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            self.problem(full, f"{value!r} is not one of: {choices}{hint}",
                          expected=f"one of: {choices}", value=value)
             return False
         lo, hi = check.lo, check.hi

@@ -88,7 +88,8 @@ def parse_recipe(text: str, *, source: str | Path = "<recipe>",
         protocol = PROTOCOLS[kind](check, data)
         if kind == "stage_sweep" and rig is not None and rig.stage is None:
             check.problem("rig.stage", "a stage_sweep needs a [rig.stage] table with a url")
-    acceptance = read_acceptance(check, data, kind)
+    # criteria depend on the kind: an unknown kind is one problem, not one per criterion too
+    acceptance = read_acceptance(check, data, kind) if kind in KINDS else ()
     rule = read_decision_rule(check, data)
     if check.problems or rig is None or protocol is None or options is None:
         problems = check.problems or [f"{source}: the recipe is incomplete"]

@@ -152,3 +152,12 @@ def test_nested_pipeline_tables_are_checked_and_applied():
                for p in info.value.problems)
     with pytest.raises(RecipeError, match="ocfn.refinement"):
         parse_recipe(text.replace("iterations = 3", "iterations = 0"), source="r.toml")
+
+
+def test_a_misspelt_kind_is_one_problem_with_the_closest_kind():
+    text = make_recipe(kind="stage_swep", acceptance={"slope": {"within": [0.98, 1.02]}})
+    with pytest.raises(RecipeError) as exc:
+        parse_recipe(text, source="r.toml", check_paths=False)
+    assert exc.value.problems == [
+        "r.toml: kind: 'stage_swep' is not one of: stage_sweep, card_depth, single_shot, "
+        "calibration_capture (did you mean 'stage_sweep'?)"]
