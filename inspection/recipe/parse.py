@@ -86,7 +86,9 @@ def parse_recipe(text: str, *, source: str | Path = "<recipe>",
             if other_kind != kind and table in data:
                 check.problem(table, f"belongs to kind {other_kind!r}, not {kind!r}")
         protocol = PROTOCOLS[kind](check, data)
-        if kind == "stage_sweep" and rig is not None and rig.stage is None:
+        rig_table = data.get("rig")
+        stage_given = isinstance(rig_table, dict) and "stage" in rig_table  # checked in read_rig
+        if kind == "stage_sweep" and rig is not None and rig.stage is None and not stage_given:
             check.problem("rig.stage", "a stage_sweep needs a [rig.stage] table with a url")
     # criteria depend on the kind: an unknown kind is one problem, not one per criterion too
     acceptance = read_acceptance(check, data, kind) if kind in KINDS else ()

@@ -161,3 +161,14 @@ def test_a_misspelt_kind_is_one_problem_with_the_closest_kind():
     assert exc.value.problems == [
         "r.toml: kind: 'stage_swep' is not one of: stage_sweep, card_depth, single_shot, "
         "calibration_capture (did you mean 'stage_sweep'?)"]
+
+
+@pytest.mark.parametrize("stage, problem", [
+    ({"url": 5}, "r.toml: rig.stage.url: expected a string, got int 5"),
+    ({"url": None, "actuator": "Z925"}, "r.toml: rig.stage.url: missing (expected a string)"),
+    (None, "r.toml: rig.stage: a stage_sweep needs a [rig.stage] table with a url"),
+])
+def test_a_sweep_stage_problem_is_reported_once(stage, problem):
+    with pytest.raises(RecipeError) as exc:
+        parse_recipe(make_recipe(rig={"stage": stage}), source="r.toml", check_paths=False)
+    assert exc.value.problems == [problem]
