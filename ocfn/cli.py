@@ -41,6 +41,17 @@ def _depth_range(text: str) -> tuple[float, float] | str:
     return near, far
 
 
+def _pixel_count(text: str) -> int:
+    """Parse a whole number of pixels, 0 or more."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number of px, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number of px >= 0, got {text!r}")
+    return value
+
+
 #: ``ocfn.fusion.FUSION_MODES`` and ``DEFAULT_FUSION``, repeated here so that building the parser
 #: imports neither NumPy nor OpenCV (a test keeps them equal)
 FUSION_MODES = ("paper", "inverse", "robust")
@@ -111,7 +122,8 @@ def register(subparsers) -> None:
         "metric (default: write it, with the warnings)",
     )
     parser.add_argument(
-        "--min-region-px", type=int, default=200, help="cleaning threshold, px (default 200)"
+        "--min-region-px", type=_pixel_count, default=200,
+        help="cleaning threshold, px (default 200)"
     )
     parser.add_argument(
         "--no-refine", action="store_true", help="skip the sub-pixel disparity refinement"
@@ -241,6 +253,7 @@ def _compute(args: argparse.Namespace, options):
     printed (a poor calibration is said before the computation starts).
     """
     from ocfn.calibration import rms_warning
+    from ocfn.errors import FrameError
     from ocfn.io import FrameFile, read_image
     from ocfn.pipeline import run_pipeline, run_pipeline_rectified
     from ocfn.rectified_calib import load_any_calibration
@@ -267,5 +280,8 @@ def _compute(args: argparse.Namespace, options):
     if args.left is not None:
         result = run_pipeline_rectified(left.image, right.image, calibration, options)
     else:
-        result = run_pipeline(frame.image, calibration, options)
+        try:
+            result = run_pipeline(frame.image, calibration, options)
+        except FrameError as exc:  # the frame's size or type: name the files it concerns
+            raise FrameError(f"{args.frame}: {exc} (calibration {args.calib})") from exc
     return result, warnings, said

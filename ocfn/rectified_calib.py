@@ -185,8 +185,12 @@ def load_any_calibration(path: str | os.PathLike, *,
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{p}: cannot read the calibration file ({exc})") from exc
+    except OSError as exc:
+        raise CalibrationError(f"{p}: cannot read the calibration file ({exc.strerror})") from exc
+    except UnicodeDecodeError:
+        raise CalibrationError(f"{p}: cannot read the calibration file (not UTF-8 text: "
+                               f"expected an ocfn calibration JSON or a Middlebury calib.txt)"
+                               ) from None
     if text.lstrip().startswith("{"):
         try:
             data = json.loads(text)

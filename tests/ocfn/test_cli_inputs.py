@@ -163,3 +163,36 @@ def test_help_states_each_default(capsys):
     assert "else auto: a coarse pass" in text
     assert "guided (default" in text and "default robust" in text
     assert "Middlebury calib.txt" in text and "JPEG" in text
+
+
+def test_input_errors_name_the_file_once_and_what_was_expected(scene, tmp_path, capsys):
+    left, right, _ = scene
+    cal = calibration()
+    save_calibration(cal, tmp_path / "calib.json")
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), left)
+    image = tmp_path / "view.png"
+    cv2.imwrite(str(image), left)
+    out = tmp_path / "out"
+
+    assert _run(small, "--calib", tmp_path / "calib.json", "--out", out) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"ocfn depth: error: {small}: raw frame is {WIDTH}x{HEIGHT} px")
+    assert f"(calibration {tmp_path / 'calib.json'})" in err
+
+    missing = tmp_path / "nope.txt"
+    assert _run("--left", image, "--right", image, "--calib", missing, "--out", out) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == (f"ocfn depth: error: {missing}: cannot read the calibration file "
+                           f"(No such file or directory)")
+    assert _run("--left", image, "--right", image, "--calib", image, "--out", out) == 2
+    assert "not UTF-8 text: expected an ocfn calibration JSON" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_negative_min_region_is_refused_naming_the_option(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _run("f.png", "--calib", "c.json", "--out", tmp_path / "o", "--min-region-px", "-3")
+    assert exc.value.code == 2
+    assert "argument --min-region-px: expected a number of px >= 0, got '-3'" in \
+        capsys.readouterr().err
