@@ -5,12 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("ocfn.measure")
-
-from inspection.analysis.edges import trim_occluding_edges  # noqa: E402
-from inspection.analysis.fitting import trimmed_plane_fit  # noqa: E402
-from inspection.analysis.regions import shot_regions  # noqa: E402
-from inspection.recipe import CardSpec  # noqa: E402
+from inspection.analysis.edges import trim_occluding_edges
+from inspection.analysis.fitting import trimmed_plane_fit
+from inspection.analysis.regions import shot_regions
+from inspection.recipe import CardSpec
 
 H, W, F = 120, 200, 400.0
 P1 = np.array([[F, 0, W / 2, 0], [0, F, H / 2, 0], [0, 0, 1, 0]], dtype=np.float64)
@@ -77,7 +75,6 @@ def test_card_regions_use_the_margin_and_never_empty_a_card(rng):
 
 def test_card_recipe_on_the_virtual_rig_within_a_tenth_of_a_percent():
     """The bundled card recipe, full size: every card within 0.1 % of its true depth."""
-    pytest.importorskip("ocfn.pipeline")
     from dataclasses import replace
     from pathlib import Path
 

@@ -5,9 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("ocfn.measure")
-
-from inspection.analysis.fitting import (  # noqa: E402
+from inspection.analysis.fitting import (
     block_median,
     find_layers,
     scaled_projection,

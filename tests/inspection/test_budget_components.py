@@ -8,11 +8,9 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("ocfn.measure")
-
-from inspection.analysis import budget as gum  # noqa: E402
-from inspection.analysis import judge  # noqa: E402
-from inspection.analysis.regions import EDGE_ERODE_PX, fit_regions, used_pixels  # noqa: E402
+from inspection.analysis import budget as gum
+from inspection.analysis import judge
+from inspection.analysis.regions import EDGE_ERODE_PX, fit_regions, used_pixels
 
 H, W, F = 200, 240, 800.0
 P1 = np.array([[F, 0, W / 2, 0], [0, F, H / 2, 0], [0, 0, 1, 0]], dtype=np.float64)

@@ -74,7 +74,6 @@ def _wait_for_steps(runs: Path, count: int, proc: subprocess.Popen, timeout: flo
 
 @pytest.mark.slow
 def test_killed_sweeps_resume_to_the_same_results(tmp_path):
-    pytest.importorskip("ocfn.pipeline")
     recipe = tmp_path / "mini.toml"
     recipe.write_text(MINI)
     env_cwd = ROOT
@@ -123,7 +122,6 @@ def test_killed_sweeps_resume_to_the_same_results(tmp_path):
 
 @pytest.mark.slow
 def test_card_depth_recipe_end_to_end(tmp_path, capsys):
-    pytest.importorskip("ocfn.pipeline")
     status = main(["run", str(ROOT / "recipes" / "card-depth.toml"), "--no-report", "--out",
                    str(tmp_path)])
     out = capsys.readouterr().out
