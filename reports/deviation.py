@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ocfn.io import write_bytes_atomic
+from ocfn.measure import fit_plane, mask_bbox
 
 
 @dataclass(frozen=True)
@@ -72,11 +73,10 @@ def region_mask(shape: tuple[int, int], *, bbox_px=None, mask: np.ndarray | None
         box = np.zeros(shape, dtype=bool)
         box[y : y + bh, x : x + bw] = True
         full = full & box
-    rows, cols = np.nonzero(full)
-    if rows.size == 0:
+    bbox = mask_bbox(full)
+    if bbox[2] == 0:
         raise ValueError("the region is empty")
-    x0, y0 = int(cols.min()), int(rows.min())
-    return full, (x0, y0, int(cols.max()) - x0 + 1, int(rows.max()) - y0 + 1)
+    return full, bbox
 
 
 def _plane_through(points: np.ndarray, depth: np.ndarray, region: np.ndarray, P1: np.ndarray,
@@ -84,17 +84,12 @@ def _plane_through(points: np.ndarray, depth: np.ndarray, region: np.ndarray, P1
     """(unit normal towards the camera, a point on the plane) for the region's plane.
 
     ``robust`` uses ``ocfn.measure.fit_plane`` with Huber weights (a defect does not pull the
-    plane); otherwise, or without ``ocfn.measure``, a total-least-squares fit.
+    plane); otherwise a total-least-squares fit.
     """
     if robust:
-        try:
-            from ocfn.measure import fit_plane
-        except ImportError:
-            fit_plane = None
-        if fit_plane is not None:
-            c0, c1, c2 = fit_plane(depth, region, P1=P1, robust=True).coefficients
-            normal = np.array([c1, c2, -1.0]) / np.sqrt(1.0 + c1 * c1 + c2 * c2)
-            return normal, np.array([0.0, 0.0, c0])
+        c0, c1, c2 = fit_plane(depth, region, P1=P1, robust=True).coefficients
+        normal = np.array([c1, c2, -1.0]) / np.sqrt(1.0 + c1 * c1 + c2 * c2)
+        return normal, np.array([0.0, 0.0, c0])
     centroid = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centroid, full_matrices=False)
     normal = vt[2] / np.linalg.norm(vt[2])
