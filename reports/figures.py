@@ -216,6 +216,17 @@ def card_error_drawing(cards: list[dict], *, width: float = 480, height: float =
     return drawing
 
 
+def _colour_strip(drawing: Drawing, rgb: np.ndarray, x0: float, y0: float, bar_w: float,
+                  bar_h: float) -> None:
+    """Draw ``rgb`` (N x 3, 0-255) as N cells side by side in the box, outlined."""
+    cell = bar_w / len(rgb)
+    for i in range(len(rgb)):
+        r, g, b = (float(c) / 255 for c in rgb[i])
+        drawing.add(Rect(x0 + i * cell, y0, cell + 0.3, bar_h, strokeColor=None,
+                         fillColor=colors.Color(r, g, b)))
+    drawing.add(Rect(x0, y0, bar_w, bar_h, strokeColor=INK, strokeWidth=0.5, fillColor=None))
+
+
 def deviation_colorbar(*, scale_um: float, tolerance_um: float | None, width: float = 460,
                        height: float = 44) -> Drawing:
     """Horizontal colour bar of the deviation scale (um) with the tolerance band marked."""
@@ -224,12 +235,7 @@ def deviation_colorbar(*, scale_um: float, tolerance_um: float | None, width: fl
     n = 200
     values = np.linspace(-scale_um, scale_um, n)
     rgb = deviation_rgb(values, tolerance_um=tolerance_um, scale_um=scale_um)
-    cell = bar_w / n
-    for i in range(n):
-        r, g, b = (float(c) / 255 for c in rgb[i])
-        drawing.add(Rect(x0 + i * cell, y0, cell + 0.3, bar_h, strokeColor=None,
-                         fillColor=colors.Color(r, g, b)))
-    drawing.add(Rect(x0, y0, bar_w, bar_h, strokeColor=INK, strokeWidth=0.5, fillColor=None))
+    _colour_strip(drawing, rgb, x0, y0, bar_w, bar_h)
     ticks = nice_ticks(-scale_um, scale_um, 8)
     for t in ticks:
         px = x0 + (t + scale_um) / (2 * scale_um) * bar_w
@@ -268,12 +274,7 @@ def depth_colorbar(*, low_mm: float, high_mm: float, width: float = 460,
     n = 160
     values = np.linspace(low_mm, high_mm, n)[None, :]
     rgb = depth_rgb(values, low_mm=low_mm, high_mm=high_mm)[0]
-    cell = bar_w / n
-    for i in range(n):
-        r, g, b = (float(c) / 255 for c in rgb[i])
-        drawing.add(Rect(x0 + i * cell, y0, cell + 0.3, bar_h, strokeColor=None,
-                         fillColor=colors.Color(r, g, b)))
-    drawing.add(Rect(x0, y0, bar_w, bar_h, strokeColor=INK, strokeWidth=0.5, fillColor=None))
+    _colour_strip(drawing, rgb, x0, y0, bar_w, bar_h)
     ticks = nice_ticks(low_mm, high_mm, 6)
     for t in ticks:
         px = x0 + (t - low_mm) / (high_mm - low_mm) * bar_w
