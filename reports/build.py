@@ -80,7 +80,7 @@ def _first_page(run: RunFolder, operator: str, outcome: RenderOutcome) -> list:
                               "margin", "status"]]
     for c in run.judged.criteria:
         rows.append([c.get("name"), c.get("description") or "", _measured_text(c),
-                     _limit_text(c), fmt(c.get("margin")), c.get("status")])
+                     _limit_text(c), fmt(c.get("margin"), 3), c.get("status")])
     widths = [28 * mm, 44 * mm, 42 * mm, 28 * mm, 18 * mm, 18 * mm]
     story.append(grid_table(rows, widths=widths, status_column=5))
     story += budgets.criteria_section(run.analysis)

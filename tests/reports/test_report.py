@@ -204,3 +204,11 @@ def test_each_map_gets_its_band_when_tolerances_differ(tmp_path, no_3d):
     assert text.count("tolerance ±10 µm") == 2  # on the colour bar and in the caption
     assert text.count("tolerance ±20 µm") == 4
     assert "no tolerance set (no green band)" in text
+
+
+def test_a_margin_is_printed_to_three_significant_digits(fresh_sweep, no_3d):
+    analysis = json.loads((fresh_sweep / "analysis.json").read_text())
+    analysis["criteria"][0]["margin"] = -0.0342153
+    (fresh_sweep / "analysis.json").write_text(json.dumps(analysis))
+    first = _flat(_pages_text(build_report(fresh_sweep))[0])
+    assert "-0.0342" in first and "-0.034215" not in first
