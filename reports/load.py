@@ -19,14 +19,7 @@ import numpy as np
 import runformat
 from ocfn.io import sha256_file
 from reports.errors import ReportError
-from runformat import (
-    ANALYSIS_FORMAT,
-    KINDS,
-    MANIFEST_FORMAT,
-    VERDICTS,
-    AnalysisHeader,
-    ManifestHeader,
-)
+from runformat import MANIFEST_FORMAT, AnalysisHeader, ManifestHeader
 from runformat import StepEntry as Step
 
 
@@ -133,11 +126,6 @@ def read_json(path: Path) -> dict[str, Any]:
     return runformat.read_json(path, error=ReportError)
 
 
-def read_float_tiff(path: Path) -> np.ndarray:
-    """Read a single-channel float32 TIFF (depth in mm); anything else is a :class:`ReportError`."""
-    return runformat.read_float_tiff(path, error=ReportError)
-
-
 def incomplete_analysis(manifest: dict[str, Any]) -> dict[str, Any]:
     """The analysis of an interrupted run that stopped before writing one: verdict INCOMPLETE.
 
@@ -236,5 +224,4 @@ def load_run(run_dir: str | Path) -> RunFolder:
                      judged=result, warnings=warnings)
 
 
-__all__ = ["ANALYSIS_FORMAT", "KINDS", "MANIFEST_FORMAT", "VERDICTS", "RunFolder", "Step",
-           "incomplete_analysis", "load_run", "read_float_tiff", "read_json"]
+__all__ = ["RunFolder", "Step", "incomplete_analysis", "load_run", "read_json"]
