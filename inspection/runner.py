@@ -22,7 +22,7 @@ import numpy as np
 import exitcodes
 import runformat
 from inspection.analysis.regions import fit_regions, grid_regions, shot_regions, target_box
-from inspection.analysis.truth import depth_against_truth, truth_comparison
+from inspection.analysis.truth import truth_comparison
 from inspection.errors import CameraError, RunError
 from inspection.plans import (
     Analyse,
@@ -403,6 +403,4 @@ def _stop(context: RunContext) -> None:
         print(f"warning: could not stop the stage: {exc}", file=sys.stderr)
 
 
-__all__ = ["RunContext", "Runner", "depth_against_truth", "execute", "measure_source",
-           "truth_comparison",
-           "seeded_capture", "step_line"]
+__all__ = ["RunContext", "Runner", "execute", "measure_source", "seeded_capture", "step_line"]

@@ -15,8 +15,7 @@ import stage.messages as m
 from stage.api import DeviceInfo, StageStatus
 from stage.errors import StageError
 from stage.messages import MsgId
-from stage.moves import MAX_SENDS, MotionCommands
-from stage.session import POLL_S
+from stage.moves import MotionCommands
 from stage.transport import open_transport
 from stage.units import (
     ActuatorProfile,
@@ -109,4 +108,4 @@ def open_stage(url: str, *, actuator: str | ActuatorProfile = "Z925",
         raise
 
 
-__all__ = ["KDC101", "MAX_SENDS", "POLL_S", "open_stage"]
+__all__ = ["KDC101", "open_stage"]

@@ -16,7 +16,6 @@ import inspection.analysis.stats as stats
 import runformat
 from inspection.errors import RunError
 from inspection.recipe import CardSpec, Recipe, SweepSpec
-from runformat import ANALYSIS_FORMAT
 
 RESULT_COLUMNS = ["step", "region", "commanded_um", "stage_position_mm", "depth_mm",
                   "tilt_x_deg", "tilt_y_deg", "rms_um", "ptv_um", "n_px"]
@@ -217,4 +216,4 @@ def write_analysis(store, recipe: Recipe) -> dict[str, Any]:
     return analysis
 
 
-__all__ = ["ANALYSIS_FORMAT", "analyse", "results_table", "sweep_response", "write_analysis"]
+__all__ = ["analyse", "results_table", "sweep_response", "write_analysis"]
