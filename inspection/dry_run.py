@@ -42,7 +42,10 @@ def dry_run_recipe(path: Path, *, out: Path) -> int:
     while not probe.exists() and probe != probe.parent:  # where --out would be created
         probe = probe.parent
     free = shutil.disk_usage(probe).free
-    if not os.access(probe, os.W_OK):
+    if not probe.is_dir():
+        notes.append(f"problem: --out {out}: {probe} is a file, not a folder (the run folders "
+                     f"go inside --out)")
+    elif not os.access(probe, os.W_OK):
         notes.append(f"problem: {out} is not writable (checked at {probe})")
     report = dry_run(plan_for(recipe), travel_mm=travel, frame_size=frame_size,
                      calibration_size=calib_size, bytes_per_frame=int(width * height * 2.02),
@@ -51,10 +54,12 @@ def dry_run_recipe(path: Path, *, out: Path) -> int:
     print(f"output: {out} (free space checked at {probe})")
     if travel is not None:
         print(f"stage travel: {travel[0]:g} .. {travel[1]:g} mm")
-    for line in notes + report.lines():
+    *lines, _ = report.lines()  # its last line counts the plan's problems only
+    problems = len(report.problems) + sum(n.startswith("problem") for n in notes)
+    for line in notes + lines:
         print(line)
-    failed = not report.ok or any(n.startswith("problem") for n in notes)
-    return exitcodes.FAIL if failed else exitcodes.OK
+    print(f"dry run: {problems} problem(s)" if problems else "dry run: OK")
+    return exitcodes.FAIL if problems else exitcodes.OK
 
 
 def stage_travel(recipe: Recipe) -> tuple[float, float] | None:

@@ -130,6 +130,10 @@ class RunStore:
         started = started or datetime.now(UTC)
         stamp = started.strftime(schema.STAMP_FORMAT)
         out_dir = Path(out_dir)
+        blocker = next((p for p in (out_dir, *out_dir.parents) if p.exists()), None)
+        if blocker is not None and not blocker.is_dir():
+            raise RunError(f"cannot create the output folder {out_dir}: {blocker} is a file, "
+                           f"not a folder")
         try:
             out_dir.mkdir(parents=True, exist_ok=True)
         except OSError as exc:

@@ -36,6 +36,22 @@ def test_dry_run_finds_travel_problems(tmp_path, capsys):
     assert "step 2: move to 25.0100 mm is outside the stage travel 0 .. 25 mm" in out
 
 
+def test_an_out_that_is_a_file_is_found_by_the_dry_run_and_refused_by_the_run(tmp_path,
+                                                                              capsys):
+    recipe = tmp_path / "mini.toml"
+    recipe.write_text(MINI)
+    taken = tmp_path / "notes.txt"
+    taken.write_text("not a folder")
+    assert main(["run", "--dry-run", str(recipe), "--out", str(taken / "runs")]) == 1
+    out = capsys.readouterr().out
+    assert f"problem: --out {taken / 'runs'}: {taken} is a file, not a folder" in out
+    assert out.rstrip().endswith("dry run: 1 problem(s)")
+    assert main(["run", str(recipe), "--out", str(taken), "--no-report"]) == 2
+    assert (capsys.readouterr().err.strip() == f"ocfn run: error: cannot create the output folder "
+            f"{taken}: {taken} is a file, not a folder")
+    assert taken.read_text() == "not a folder"
+
+
 def test_malformed_recipe_lists_every_problem(tmp_path, capsys):
     recipe = tmp_path / "bad.toml"
     recipe.write_text(MINI.replace("count = 3", "count = 0").replace("step_um = 30.0",
