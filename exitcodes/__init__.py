@@ -26,7 +26,8 @@ INTERRUPTED = 130
 TABLE: tuple[tuple[int, str], ...] = (
     (OK, "done; a run's verdict is PASS"),
     (FAIL, "a run's verdict is not PASS (FAIL, NOT CONCLUSIVE or INCOMPLETE), its report could "
-           "not be built, or a dry run found a plan that cannot succeed"),
+           "not be built, a dry run found a plan that cannot succeed, or a calibration's RMS "
+           "error is above --max-rms-px (nothing written)"),
     (BAD_INPUT, "bad input: a file, a field or an argument is wrong"),
     (LIMIT, "a stage target outside the travel (nothing was sent)"),
     (TIMEOUT, "a bounded wait for the hardware ran out"),
