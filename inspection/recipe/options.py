@@ -58,10 +58,10 @@ def read_options(check: Checker, data: dict[str, Any], *,
     depth_range = _depth_range(check, table)
     if depth_range is not None:
         values["depth_range_mm"] = depth_range
-    if len(check.found) > before:
-        return None
+    # built even after a problem (from the values that were read), so that the rules the
+    # constructor enforces on the other keys are reported in the same pass
     options: PipelineOptions | None = build(check, "ocfn", PipelineOptions, values)
-    return options
+    return None if len(check.found) > before else options
 
 
 def _mono(check: Checker, table: dict[str, Any], check_paths: bool) -> str | None:

@@ -172,3 +172,12 @@ def test_a_sweep_stage_problem_is_reported_once(stage, problem):
     with pytest.raises(RecipeError) as exc:
         parse_recipe(make_recipe(rig={"stage": stage}), source="r.toml", check_paths=False)
     assert exc.value.problems == [problem]
+
+
+def test_an_option_the_pipeline_refuses_is_reported_with_the_other_problems():
+    text = make_recipe(ocfn={"mono": "guidd", "fusion": "robst"})
+    with pytest.raises(RecipeError) as exc:
+        parse_recipe(text, source="r.toml", check_paths=False)
+    assert exc.value.problems == [
+        "r.toml: ocfn.mono: 'guidd' is not one of: guided, none, onnx, onnx:MODEL.onnx",
+        "r.toml: ocfn.fusion: fusion must be one of paper, inverse, robust, got 'robst'"]
