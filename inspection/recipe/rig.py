@@ -45,6 +45,8 @@ def _stage(check: Checker, table: dict[str, Any]) -> StageSpec | None:
     if not table:
         return None
     values = read_fields(check, table, "rig.stage", StageSpec, custom=("travel_mm",))
+    if isinstance(values.get("actuator"), str):
+        _actuator(check, values)
     travel = table.get("travel_mm")
     if travel is not None:
         if (not isinstance(travel, list) or len(travel) != 2
@@ -57,3 +59,21 @@ def _stage(check: Checker, table: dict[str, Any]) -> StageSpec | None:
             values["travel_mm"] = (float(travel[0]), float(travel[1]))
     stage: StageSpec | None = build(check, "rig.stage", StageSpec, values)
     return stage
+
+
+def _actuator(check: Checker, values: dict[str, Any]) -> None:
+    """``actuator``: a profile :func:`stage.units.get_actuator` knows (any case), kept by its
+    own name, so that the dry run checks the moves against that actuator's travel."""
+    import difflib
+
+    from stage.units import ACTUATORS
+
+    given = values["actuator"]
+    if given.upper() in ACTUATORS:
+        values["actuator"] = given.upper()
+        return
+    close = difflib.get_close_matches(given.upper(), list(ACTUATORS), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    check.problem("rig.stage.actuator", f"{given!r} is not one of: {', '.join(ACTUATORS)}{hint}",
+                  expected=f"one of: {', '.join(ACTUATORS)}", value=given)
+    del values["actuator"]

@@ -181,3 +181,24 @@ def test_an_option_the_pipeline_refuses_is_reported_with_the_other_problems():
     assert exc.value.problems == [
         "r.toml: ocfn.mono: 'guidd' is not one of: guided, none, onnx, onnx:MODEL.onnx",
         "r.toml: ocfn.fusion: fusion must be one of paper, inverse, robust, got 'robst'"]
+
+
+def test_an_unknown_actuator_is_a_recipe_problem_and_any_case_is_accepted():
+    with pytest.raises(RecipeError) as exc:
+        parse_recipe(make_recipe(rig={"stage": {"actuator": "Z9"}}), source="r.toml",
+                     check_paths=False)
+    assert exc.value.problems == [
+        "r.toml: rig.stage.actuator: 'Z9' is not one of: Z906, Z912, Z925, Z806, Z812, Z825 "
+        "(did you mean 'Z925'?)"]
+    recipe = parse_recipe(make_recipe(rig={"stage": {"actuator": "z912"}}), check_paths=False)
+    assert recipe.rig.stage is not None and recipe.rig.stage.actuator == "Z912"
+
+
+def test_the_dry_run_checks_the_moves_against_a_lower_case_actuator(tmp_path, capsys):
+    from inspection.cli import main
+
+    recipe = tmp_path / "r.toml"
+    recipe.write_text(make_recipe(rig={"stage": {"actuator": "z906"}},
+                                  sweep={"start_mm": 5.95, "count": 4}))
+    assert main(["run", "--dry-run", str(recipe), "--out", str(tmp_path / "runs")]) == 1
+    assert "move to 6.0100 mm is outside the stage travel 0 .. 6 mm" in capsys.readouterr().out
