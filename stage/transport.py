@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import os
 import sys
 import time
 from typing import Any, Protocol, TextIO
@@ -90,7 +91,9 @@ class SerialTransport:
                 raise PortInUseError(
                     f"serial port {port!r} is in use by another process (it holds the port "
                     f"exclusively); stop that client first") from exc
-            raise ConnectionLostError(f"cannot open serial port {port!r}: {exc}") from exc
+            # pyserial nests the OS error, path and all, in its own text: say the reason once
+            reason = os.strerror(exc.errno) if isinstance(exc.errno, int) else str(exc)
+            raise ConnectionLostError(f"cannot open serial port {port!r}: {reason}") from exc
         self._ser = ser
         log.info("opened serial port %s (%d baud, RTS/CTS)", port, BAUD_RATE)
 

@@ -66,7 +66,9 @@ def test_cli_commands_and_exit_codes(server):
     assert r.returncode == 3
     assert "outside the travel 0–25 mm" in r.stderr
     r = run_ocfn("stage", "info", "--port", str(link) + "-missing")
-    assert r.returncode == 5 and "cannot open serial port" in r.stderr
+    assert r.returncode == 5 and r.stderr.strip() == (
+        f"ocfn stage info: error: cannot open serial port '{link}-missing': No such file or "
+        f"directory")
 
 
 def test_server_never_blocks_on_a_client_that_is_not_reading(server):
