@@ -73,10 +73,9 @@ def region_mask(shape: tuple[int, int], *, bbox_px=None, mask: np.ndarray | None
         box = np.zeros(shape, dtype=bool)
         box[y : y + bh, x : x + bw] = True
         full = full & box
-    bbox = mask_bbox(full)
-    if bbox[2] == 0:
+    if not full.any():
         raise ValueError("the region is empty")
-    return full, bbox
+    return full, mask_bbox(full)
 
 
 def _plane_through(points: np.ndarray, depth: np.ndarray, region: np.ndarray, P1: np.ndarray,
