@@ -10,6 +10,7 @@ must hash the same, bit for bit. It measures identity, not accuracy (``rig_depth
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 
 import numpy as np
@@ -27,6 +28,7 @@ SCENES: list[tuple[str, tuple[float, float] | None]] = [
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
     total = hashlib.sha256()
     for scene, depth_range in SCENES:
         rig = VirtualRig(scene, seed=1)

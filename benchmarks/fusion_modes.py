@@ -23,6 +23,8 @@ Run: ``.venv/bin/python benchmarks/fusion_modes.py``
 
 from __future__ import annotations
 
+import argparse
+
 import cv2
 import numpy as np
 from pipeline_speed import make_calibration, render_frame
@@ -74,6 +76,7 @@ def report(name: str, prior: np.ndarray, kind: str, stereo: np.ndarray, truth: n
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
     rng = np.random.default_rng(3)
     frame, truth = render_frame()
     result = run_pipeline(frame, make_calibration(), PipelineOptions(mono="none", refine=True))

@@ -24,6 +24,7 @@ from reportlab.platypus import KeepTogether, PageBreak, Spacer, Table
 import reports.budget as budgets
 import reports.figures as vector
 from reports.assets import Assets, build_assets
+from reports.comparison import comparison_page
 from reports.load import RunFolder, load_run
 from reports.pdf import (
     FRAME_W,
@@ -257,59 +258,6 @@ def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
     return story
 
 
-def _comparison(assets: Assets, outcome: RenderOutcome, truth_comparison: Any) -> list:
-    comp = assets.comparison
-    if comp is None:
-        return []
-    panels = list(comp.panels)
-    if comp.surface_png.is_file():
-        panels.append(("rendered 3D surface (Open3D)", comp.surface_png))
-    width = (FRAME_W - 4 * mm) / max(len(panels), 1)
-    images = [[image(path, width=width - 2 * mm, max_height=70 * mm) for _, path in panels],
-              [paragraph(label, "caption") for label, _ in panels]]
-    text = (f"Step {comp.step}. Like the paper's Fig. 4: the view, the physics-based stereo "
-            f"depth ({comp.stereo_valid_pct:.1f} % of pixels have one), the OCFN fused depth and "
-            "a rendered 3D surface of the fused depth.")
-    if comp.truth_error_mm is not None:
-        text += f" Median |OCFN depth - ground truth| (virtual rig): {comp.truth_error_mm:.4g} mm."
-    story: list = [PageBreak(), paragraph("Depth comparison", "h1"), paragraph(text),
-                   Table(images, colWidths=[width] * len(panels)),
-                   vector.depth_colorbar(low_mm=comp.low_mm, high_mm=comp.high_mm)]
-    story += _truth_table(truth_comparison)
-    if not comp.surface_png.is_file():
-        story.append(paragraph(f"3D surface unavailable ({outcome.reason}).", "note"))
-    return story
-
-
-def _truth_table(comparison: Any) -> list:
-    """The analysis's comparison with ground truth (virtual rig), when it has one."""
-    if not isinstance(comparison, dict) or not comparison:
-        return []
-    rows: list[list[Any]] = [["depth map", "coverage (%)", "RMSE (mm)", "mean error (mm)",
-                              "median |error| (mm)", "within 1 % (%)", "pixels"]]
-
-    def percent(value: Any) -> str:
-        return fmt(None if value is None else 100.0 * float(value), 4)
-
-    entries = [(name, values) for name, values in comparison.items() if name != "by_object"]
-    by_object = comparison.get("by_object")
-    if isinstance(by_object, dict):
-        for obj, maps in by_object.items():
-            if isinstance(maps, dict):
-                entries += [(f"{obj}: {name}", values) for name, values in maps.items()]
-    for name, values in entries:
-        if not isinstance(values, dict) or "rmse_mm" not in values:
-            continue
-        rows.append([name, percent(values.get("coverage")), fmt(values.get("rmse_mm"), 4),
-                     fmt(values.get("mean_error_mm"), 4),
-                     fmt(values.get("median_abs_error_mm"), 4),
-                     percent(values.get("within_1pct")), fmt(values.get("n_px"))])
-    if len(rows) == 1:
-        return []
-    return [paragraph("Against the ground truth (analysis.json, virtual rig)", "h2"),
-            grid_table(rows)]
-
-
 def _appendix(run: RunFolder, assets: Assets, outcome: RenderOutcome) -> list:
     statement = run.judged.uncertainty_statement or "No uncertainty statement recorded."
     manifest = {k: v for k, v in run.manifest.items() if k != "steps"}
@@ -395,7 +343,7 @@ def build_report(run_dir: str | Path, *, operator: str | None = None,
         story += _sweep(run, staging / "figures")
         story += _cards(run, assets, staging / "figures")
         story += _deviation(assets, outcome)
-        story += _comparison(assets, outcome, run.judged.truth_comparison)
+        story += comparison_page(assets, outcome, run.judged.truth_comparison)
         story += _appendix(run, assets, outcome)
         pdf = _write_pdf(staging / "report.pdf", story, run_id=run.run_id, title=TITLE)
         stale = [plane.view_png.name for plane in assets.planes if not plane.view_png.is_file()]
