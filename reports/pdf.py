@@ -82,6 +82,8 @@ def grid_table(rows: list[list[Any]], *, widths: list[float] | None = None,
     cell_style = ParagraphStyle("cell", fontName="Helvetica", fontSize=font_size,
                                 leading=font_size + 2)
     head_style = ParagraphStyle("head", parent=cell_style, fontName="Helvetica-Bold")
+    if status_column is not None:
+        widths = _fit_status_column(rows, widths, status_column, font_size)
     body = []
     for r, row in enumerate(rows):
         style = head_style if header and r == 0 else cell_style
@@ -107,6 +109,32 @@ def grid_table(rows: list[list[Any]], *, widths: list[float] | None = None,
                                  colors.Color(0.99, 0.90, 0.70)))
     table.setStyle(TableStyle(commands))
     return table
+
+
+#: a cell's default left plus right padding in reportlab tables, pt
+_CELL_PADDING = 12.0
+
+
+def _fit_status_column(rows: list[list[Any]], widths: list[float] | None, column: int,
+                       font_size: float) -> list[float] | None:
+    """Widths that give the status column room for its longest word ("CONCLUSIVE" never splits).
+
+    Only explicit widths are changed, and only where the column lacks the room: the width comes
+    from the widest other column. Automatic widths (None) already give a long word its room.
+    """
+    from reportlab.pdfbase.pdfmetrics import stringWidth
+
+    words = [word for row in rows[1:] for word in str(row[column]).split()]
+    need = max((stringWidth(w, "Helvetica", font_size) for w in words), default=0.0)
+    need += _CELL_PADDING + 1.0
+    n = len(rows[0])
+    if widths is None or widths[column] >= need:
+        return widths
+    out = list(widths)
+    widest = max((i for i in range(n) if i != column), key=lambda i: out[i])
+    out[widest] -= need - out[column]
+    out[column] = need
+    return out
 
 
 def _escape(text: str) -> str:
