@@ -78,6 +78,9 @@ class Board:
 
     def cv_charuco(self) -> Any:
         """The ``cv2.aruco.CharucoBoard`` of a ChArUco board (mm units)."""
+        if self.dictionary is None or self.marker_mm is None:
+            raise CameraError(f"the {self.label()} board has no ArUco markers (its marker size "
+                              "and dictionary are unset): not a ChArUco board")
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         return cv2.aruco.CharucoBoard(self.size, float(self.square_mm), float(self.marker_mm),
                                       dictionary)
@@ -140,5 +143,6 @@ def as_board(board: Board | tuple[int, int], square_mm: float | None) -> Board:
         return board
     if square_mm is None or not square_mm > 0:
         raise CameraError(f"--square must be > 0 mm, got {square_mm}")
-    return Board("chessboard", tuple(board), float(square_mm))
+    cols, rows = board
+    return Board("chessboard", (cols, rows), float(square_mm))
 

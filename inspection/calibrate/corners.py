@@ -44,7 +44,7 @@ def detect_chessboard(img: np.ndarray, inner: tuple[int, int]) -> np.ndarray | N
     window holds the four squares around the corner and never a neighbouring corner.
     Returns (N, 1, 2) float32 or ``None``.
     """
-    corners = None
+    corners: np.ndarray | None = None
     if min(img.shape[:2]) >= 800:
         half = cv2.resize(img, (img.shape[1] // 2, img.shape[0] // 2),
                           interpolation=cv2.INTER_AREA)
@@ -139,10 +139,11 @@ def find_corners(view: np.ndarray, board: tuple[int, int]) -> np.ndarray | None:
     :func:`orient_chessboard`), so both views of a frame list the corners in the same order.
     """
     img = to_8bit(np.asarray(view))
-    corners = detect_chessboard(img, tuple(board))
+    inner = (board[0], board[1])
+    corners = detect_chessboard(img, inner)
     if corners is None:
         return None
-    return orient_chessboard(img, corners, tuple(board))[0]
+    return orient_chessboard(img, corners, inner)[0]
 
 
 @dataclass

@@ -56,6 +56,11 @@ def _flags(fit_k3: bool) -> int:
     return 0 if fit_k3 else cv2.CALIB_FIX_K3
 
 
+def _roi(roi: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """A fresh (x, y, w, h) tuple of a layout's ROI (the layout may hold a list)."""
+    return roi[0], roi[1], roi[2], roi[3]
+
+
 def _mono(objs, pts, size, fit_k3: bool):
     _, K, dist, rvecs, tvecs = cv2.calibrateCamera(objs, pts, size, None, None,
                                                    flags=_flags(fit_k3),
@@ -111,13 +116,13 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
         if isinstance(views, str):
             failed.append({"name": name, "reason": views})
             continue
-        found = [detect(v, board) for v in views]
-        missing = [side for side, c in zip(("left", "right"), found, strict=True) if c is None]
-        if missing:
+        found_l, found_r = detect(views[0], board), detect(views[1], board)
+        if found_l is None or found_r is None:
+            missing = [side for side, c in (("left", found_l), ("right", found_r)) if c is None]
             failed.append({"name": name, "reason": f"board not found in the {' and '.join(missing)}"
                                                    " view"})
             continue
-        matched = match_views(found[0], found[1], board)
+        matched = match_views(found_l, found_r, board)
         if isinstance(matched, str):
             failed.append({"name": name, "reason": matched})
             continue
@@ -155,8 +160,10 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
         rp = [right_pts[i] for i in keep]
         Kl, dl, _, _ = _mono(o, lp, lsize, fit_k3)
         Kr, dr, _, _ = _mono(o, rp, rsize, fit_k3)
+        # the cv2 stub types the R and T outputs of stereoCalibrateExtended as required arrays
+        # (stereoCalibrate's as optional); OpenCV takes None and allocates them
         rms, Kl, dl, Kr, dr, R, T, _, _, rvecs, tvecs, per_view = cv2.stereoCalibrateExtended(
-            o, lp, rp, Kl, dl, Kr, dr, lsize, None, None,
+            o, lp, rp, Kl, dl, Kr, dr, lsize, None, None,  # type: ignore[call-overload]
             flags=_flags(fit_k3) | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=_CRITERIA)
         errors = np.asarray(per_view).reshape(-1, 2)
         bad = rms_outliers(errors)
@@ -175,7 +182,7 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
     uncertainty = stereo_uncertainty(o, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs, lsize,
                                      ids=[ids_all[i] for i in keep], inner=board.inner,
                                      fit_k3=fit_k3)
-    meta = {
+    meta: dict[str, Any] = {
         "created_by": "ocfn calibrate",
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z"),
         "fit": {
@@ -197,9 +204,9 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
         meta["fit"]["dictionary"] = board.dictionary
     meta.update(metadata or {})
     cal = Calibration(
-        raw_size=tuple(layout.raw_size), pixel_pitch_mm=layout.pixel_pitch_mm,
-        left=ViewCalibration(roi=tuple(layout.left_roi), K=Kl, dist=dl.ravel()[:5]),
-        right=ViewCalibration(roi=tuple(layout.right_roi), K=Kr, dist=dr.ravel()[:5]),
+        raw_size=(layout.raw_size[0], layout.raw_size[1]), pixel_pitch_mm=layout.pixel_pitch_mm,
+        left=ViewCalibration(roi=_roi(layout.left_roi), K=Kl, dist=dl.ravel()[:5]),
+        right=ViewCalibration(roi=_roi(layout.right_roi), K=Kr, dist=dr.ravel()[:5]),
         R=R, T=T.ravel(), metadata=meta)
     return CalibrationFit(cal, float(rms), per_frame, failed, rejected)
 

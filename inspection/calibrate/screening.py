@@ -46,20 +46,21 @@ def pose_outliers(rl, tl, rr, tr) -> list[tuple[int, float, float]]:
     rotation more than max(5°, 8 robust σ) from the median rotation. Returns (index, dT mm,
     angle deg) of each outlier.
     """
-    Ts, Rs = [], []
+    T_list: list[np.ndarray] = []
+    Rs: list[np.ndarray] = []
     for a, b, c, d in zip(rl, tl, rr, tr, strict=True):
         Rl, Rr = cv2.Rodrigues(a)[0], cv2.Rodrigues(c)[0]
         Rf = Rr @ Rl.T
         Rs.append(Rf)
-        Ts.append(d.ravel() - Rf @ b.ravel())
-    Ts = np.array(Ts)
+        T_list.append(d.ravel() - Rf @ b.ravel())
+    Ts = np.array(T_list)
     T_med = np.median(Ts, axis=0)
     dT = np.linalg.norm(Ts - T_med, axis=1)
     # a rotation near all of them: the one with the smallest summed angle to the others
     ang = np.array([[np.linalg.norm(cv2.Rodrigues(a @ b.T)[0]) for b in Rs] for a in Rs])
     centre = int(np.argmin(np.median(ang, axis=1)))
     dA = np.degrees(ang[centre])
-    out = []
+    out: list[int] = []
     for values, floor in ((dT, 0.25 * float(np.linalg.norm(T_med))), (dA, 5.0)):
         mad = 1.4826 * float(np.median(np.abs(values - np.median(values))))
         limit = max(floor, float(np.median(values)) + 8.0 * mad)

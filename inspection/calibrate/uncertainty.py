@@ -128,12 +128,12 @@ def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
     nd = _n_dist(fit_k3)
     nv = 4 + nd
     ng = 2 * nv + 6
-    p0 = [Kl[0, 0], Kl[1, 1], Kl[0, 2], Kl[1, 2], *np.ravel(dl)[:nd],
-          Kr[0, 0], Kr[1, 1], Kr[0, 2], Kr[1, 2], *np.ravel(dr)[:nd],
-          *cv2.Rodrigues(np.asarray(R, np.float64))[0].ravel(), *np.ravel(T)]
+    start = [Kl[0, 0], Kl[1, 1], Kl[0, 2], Kl[1, 2], *np.ravel(dl)[:nd],
+             Kr[0, 0], Kr[1, 1], Kr[0, 2], Kr[1, 2], *np.ravel(dr)[:nd],
+             *cv2.Rodrigues(np.asarray(R, np.float64))[0].ravel(), *np.ravel(T)]
     for rv, tv in zip(rvecs, tvecs, strict=True):
-        p0 += [*np.ravel(rv), *np.ravel(tv)]
-    p0 = np.asarray(p0, np.float64)
+        start += [*np.ravel(rv), *np.ravel(tv)]
+    p0 = np.asarray(start, np.float64)
     objs = [np.asarray(o, np.float64).reshape(-1, 3) for o in objs]
     lp = [np.asarray(a, np.float64).reshape(-1, 1, 2) for a in lp]
     rp = [np.asarray(b, np.float64).reshape(-1, 1, 2) for b in rp]
