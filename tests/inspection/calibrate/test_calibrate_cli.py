@@ -53,6 +53,18 @@ def test_cli_errors(board_frames, tmp_path, capsys, extra, match):
     assert not (tmp_path / "c.json").exists()
 
 
+def test_cli_names_a_frame_of_the_wrong_size(board_frames, tmp_path, capsys):
+    _, folder, frames = board_frames
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.ascontiguousarray(frames[0][1][:497, :702]))
+    rc = main(["calibrate", str(folder / "pose01.png"), str(folder / "pose02.png"), str(small),
+               "--board", "9x6", "--square", "4", "--out", str(tmp_path / "c.json")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "found it in 2" in err
+    assert ("small.png: frame small.png is 702 × 497 px, the layout's raw_size is "
+            "3072 × 1300 px") in err
+
+
 def test_cli_missing_frame(tmp_path, capsys):
     rc = main(["calibrate", str(tmp_path / "none.png"), "--board", "9x6", "--square", "4",
                "--out", str(tmp_path / "c.json")])
