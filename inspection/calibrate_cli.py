@@ -30,8 +30,12 @@ import argparse
 import glob
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from inspection.errors import CameraError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 _FRAME_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
 
@@ -120,11 +124,11 @@ def _expand(paths: list[str], what: str = "frame") -> list[Path]:
     return files
 
 
-def _read(files: list[Path], unreadable: list[dict[str, str]]) -> dict[Path, object]:
+def _read(files: list[Path], unreadable: list[dict[str, str]]) -> dict[Path, np.ndarray]:
     from ocfn.errors import FrameError
     from ocfn.io import read_frame
 
-    out = {}
+    out: dict[Path, np.ndarray] = {}
     for f in files:
         try:
             out[f] = read_frame(f)
@@ -158,6 +162,8 @@ def run(args: argparse.Namespace) -> int:
         raise CameraError(f"--pixel-pitch must be > 0 mm, got {pitch}")
 
     unreadable: list[dict[str, str]] = []
+    # (name, raw frame) or (name, (left, right) view images)
+    frames: list[tuple[str, np.ndarray | tuple[np.ndarray, np.ndarray]]]
     if pairs:
         lfiles, rfiles = _expand(args.left, "left image"), _expand(args.right, "right image")
         if len(lfiles) != len(rfiles):
@@ -171,21 +177,20 @@ def run(args: argparse.Namespace) -> int:
         unreadable.extend({"name": f"{lf.name}+{rf.name}", "reason": "its pair is unreadable"}
                           for lf, rf in zip(lfiles, rfiles, strict=True)
                           if (lf.name in bad) != (rf.name in bad))
-        first = frames[0][1] if frames else None
     else:
         files = _expand(args.frames)
         images = _read(files, unreadable)
         frames = [(f.name, images[f]) for f in files if f in images]
-        first = frames[0][1] if frames else None
     if not frames:
         detail = "; ".join(f"{u['name']}: {u['reason']}" for u in unreadable)
         raise CameraError(f"no readable frame among the {len(unreadable)} given ({detail})")
+    first = frames[0][1]
 
     if args.template:
         layout = Layout.from_calibration(load_calibration(args.template))
         source = f"template {args.template}"
     elif args.roi:
-        if pairs:
+        if isinstance(first, tuple):  # --left/--right pairs
             lw, rw = first[0].shape[1], first[1].shape[1]
             h = max(first[0].shape[0], first[1].shape[0])
             w = lw + rw
