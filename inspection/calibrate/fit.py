@@ -112,7 +112,7 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
     failed: list[dict[str, str]] = []
     items = list(frames)
     for name, frame in tqdm(items, desc="corners", unit="frame", disable=not progress):
-        views = split_frame(frame, layout, name)
+        views = split_frame(frame, layout)
         if isinstance(views, str):
             failed.append({"name": name, "reason": views})
             continue

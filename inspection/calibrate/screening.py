@@ -15,12 +15,10 @@ REJECT_RATIO = 3.0
 REJECT_SIGMAS = 6.0
 
 
-def split_frame(frame: Any, layout: Layout, name: str | None = None
-                ) -> tuple[np.ndarray, np.ndarray] | str:
+def split_frame(frame: Any, layout: Layout) -> tuple[np.ndarray, np.ndarray] | str:
     """The two views of a raw frame or a (left, right) pair, or why they cannot be had.
 
-    ``name`` (the frame's file, or a pair's ``left+right`` names) is quoted in the reason;
-    sizes read width × height.
+    The reason is listed beside the frame's name by the caller; sizes read width × height.
     """
     if isinstance(frame, tuple | list) and len(frame) == 2:
         out = []
@@ -28,8 +26,7 @@ def split_frame(frame: Any, layout: Layout, name: str | None = None
                                   strict=True):
             img = np.asarray(img)
             if img.shape[:2] != (roi[3], roi[2]):
-                of = f" of {name}" if name else ""
-                return (f"the {side} image{of} is {img.shape[1]} × {img.shape[0]} px, its view "
+                return (f"the {side} image is {img.shape[1]} × {img.shape[0]} px, its view "
                         f"is {roi[2]} × {roi[3]} px")
             out.append(img)
         return out[0], out[1]
@@ -38,8 +35,7 @@ def split_frame(frame: Any, layout: Layout, name: str | None = None
     if frame.ndim not in (2, 3) or (frame.shape[1], frame.shape[0]) != (raw_w, raw_h):
         size = (f"{frame.shape[1]} × {frame.shape[0]} px" if frame.ndim in (2, 3)
                 else f"an array of shape {frame.shape}")
-        what = f"frame {name}" if name else "the frame"
-        return f"{what} is {size}, the layout's raw_size is {raw_w} × {raw_h} px"
+        return f"the frame is {size}, the layout's raw_size is {raw_w} × {raw_h} px"
     views = []
     for roi in (layout.left_roi, layout.right_roi):
         x, y, w, h = roi

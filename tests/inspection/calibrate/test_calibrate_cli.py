@@ -61,7 +61,7 @@ def test_cli_names_a_frame_of_the_wrong_size(board_frames, tmp_path, capsys):
                "--board", "9x6", "--square", "4", "--out", str(tmp_path / "c.json")])
     err = capsys.readouterr().err
     assert rc == 2 and "found it in 2" in err
-    assert ("small.png: frame small.png is 702 × 497 px, the layout's raw_size is "
+    assert ("small.png: the frame is 702 × 497 px, the layout's raw_size is "
             "3072 × 1300 px") in err
 
 

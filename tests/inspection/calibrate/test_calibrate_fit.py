@@ -42,7 +42,7 @@ def test_failed_frames_are_named(board_frames):
     reasons = {f["name"]: f["reason"] for f in fit.failed}
     assert "left and right view" in reasons["blank.png"]
     w, h = rig.calibration.raw_size
-    assert reasons["small.png"] == (f"frame small.png is 702 × 497 px, the layout's raw_size "
+    assert reasons["small.png"] == (f"the frame is 702 × 497 px, the layout's raw_size "
                                     f"is {w} × {h} px")
     assert fit.used == [n for n, _ in frames[:3]]
     with pytest.raises(CameraError, match=r"at least 3 frames, found it in 2 .*blank.png"):
@@ -54,15 +54,15 @@ def test_failed_frames_are_named(board_frames):
 
 def test_split_frame_names_the_sizes_width_by_height():
     layout = Layout((30, 10), (0, 0, 12, 10), (15, 0, 12, 10), 0.0024)
-    left, right = split_frame(np.zeros((10, 30), np.uint8), layout, "raw.png")
+    left, right = split_frame(np.zeros((10, 30), np.uint8), layout)
     assert left.shape == right.shape == (10, 12)
-    assert split_frame(np.zeros((30, 10), np.uint8), layout, "tall.png") == (
-        "frame tall.png is 10 × 30 px, the layout's raw_size is 30 × 10 px")
+    assert split_frame(np.zeros((30, 10), np.uint8), layout) == (
+        "the frame is 10 × 30 px, the layout's raw_size is 30 × 10 px")
     assert split_frame(np.zeros(30, np.uint8), layout) == (
         "the frame is an array of shape (30,), the layout's raw_size is 30 × 10 px")
     pair = (np.zeros((10, 12), np.uint8), np.zeros((12, 10), np.uint8))
-    assert split_frame(pair, layout, "l.png+r.png") == (
-        "the right image of l.png+r.png is 10 × 12 px, its view is 12 × 10 px")
+    assert split_frame(pair, layout) == (
+        "the right image is 10 × 12 px, its view is 12 × 10 px")
 
 
 def _rotated_detect(which):
