@@ -35,11 +35,13 @@ from inspection.errors import CameraError
 
 _FRAME_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
 
+#: ``ocfn.calibration.DEFAULT_MAX_RMS_PX``, repeated here so that building the parser imports
+#: no NumPy (a test keeps them equal)
+DEFAULT_MAX_RMS_PX = 1.0
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``calibrate`` sub-command."""
-    from ocfn.calibration import DEFAULT_MAX_RMS_PX
-
     p = subparsers.add_parser(
         "calibrate", help="stereo calibration from chessboard or ChArUco frames",
         description="Find the board in both views of each frame, run a stereo calibration and\n"

@@ -19,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 import exitcodes
-from inspection.dry_run import dry_run_recipe, stage_travel
 from inspection.verdict import verdict_lines
 
 
@@ -48,6 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from inspection.dry_run import dry_run_recipe
     from inspection.errors import RunError
 
     if not args.recipes and not args.resume:
@@ -160,6 +160,7 @@ def _identity(obj: Any) -> dict[str, Any]:
 def run_recipe(path: Path, *, out: Path, verbose: bool = False, report: bool = True,
                operator: str | None = None) -> int:
     """Run one recipe into a new run folder; returns 0 on PASS, 1 on FAIL."""
+    from inspection.dry_run import stage_travel
     from inspection.plans import Checkpoint, plan_for
     from inspection.recipe import load_recipe
     from inspection.store import RunStore
@@ -193,6 +194,7 @@ def run_recipe(path: Path, *, out: Path, verbose: bool = False, report: bool = T
 def resume_run(run_dir: Path, *, verbose: bool = False, report: bool = True,
                operator: str | None = None, redo_missing: bool = False) -> int:
     """Continue an interrupted run at its next step (same recipe, same calibration)."""
+    from inspection.dry_run import stage_travel
     from inspection.errors import RunError
     from inspection.recipe import parse_recipe
     from inspection.store import RunLock, RunStore, sha256_file
