@@ -84,3 +84,33 @@ def test_the_help_epilog_keeps_each_exit_code_meaning() -> None:
     for code, meaning in exitcodes.TABLE:  # only a detail after a colon may be cut
         assert f"{code} {meaning.split(':')[0]}" in epilog
         assert len(meaning.split(":")[0].split()) >= 2
+
+
+def test_building_the_parser_imports_no_heavy_library() -> None:
+    """``ocfn --help`` stays fast: the handlers, not the parsers, import NumPy, OpenCV and co."""
+    code = ("import sys, inspection.cli as c; c.build_parser(); "
+            "print(sorted(m for m in ('numpy', 'cv2', 'reportlab', 'open3d', 'scipy', "
+            "'pandas', 'onnxruntime') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_parser_constants_follow_the_calibration_module() -> None:
+    import ocfn.calibration
+    from inspection import calibrate_cli
+
+    assert calibrate_cli.DEFAULT_MAX_RMS_PX == ocfn.calibration.DEFAULT_MAX_RMS_PX
+
+
+def test_reports_exports_load_on_first_use() -> None:
+    import reports
+    from reports import RunFolder, build_report, load_run
+    from reports.build import build_report as built
+    from reports.load import RunFolder as folder
+    from reports.load import load_run as loaded
+
+    assert (build_report, load_run, RunFolder) == (built, loaded, folder)
+    assert set(reports.__all__) <= set(dir(reports))
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        reports.nope  # noqa: B018
