@@ -15,7 +15,6 @@ import sys
 from collections.abc import Sequence
 
 import exitcodes
-from inspection import __version__
 from inspection.logs import add_logging_options, set_up_logging
 
 #: sub-command name -> module that registers it (order is the order of ``ocfn --help``)
@@ -41,6 +40,21 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     return tuple(classes)
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: print ``ocfn VERSION`` and exit, reading the version only when asked."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS,
+                 default: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: object, option_string: str | None = None) -> None:
+        from inspection import __version__
+
+        print(f"{parser.prog} {__version__}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Build the ``ocfn`` parser with every registered sub-command."""
     parser = argparse.ArgumentParser(
@@ -48,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="OCFN Inspect: metrology with a binocular metalens 3D camera.",
         epilog=exitcodes.help_epilog(),
     )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--version", action=_VersionAction,
+                        help="show program's version number and exit")
     add_logging_options(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
