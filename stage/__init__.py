@@ -5,21 +5,30 @@
 ...     stage.home()
 ...     round(stage.move_absolute(1.25), 4)
 1.25
+
+The names below are loaded on first use (PEP 562), so that ``stage.cli`` builds its parser
+without importing the protocol and the driver.
 """
 
-from stage.api import DeviceInfo, Stage, StageStatus
-from stage.connection import LinkStats
-from stage.errors import (
-    ConnectionLostError,
-    DeviceError,
-    LimitError,
-    MotionError,
-    ProtocolError,
-    StageError,
-    StageTimeoutError,
-)
-from stage.kdc101 import KDC101, open_stage
-from stage.units import ACTUATORS, ActuatorProfile
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from stage.api import DeviceInfo, Stage, StageStatus
+    from stage.connection import LinkStats
+    from stage.errors import (
+        ConnectionLostError,
+        DeviceError,
+        LimitError,
+        MotionError,
+        ProtocolError,
+        StageError,
+        StageTimeoutError,
+    )
+    from stage.kdc101 import KDC101, open_stage
+    from stage.units import ACTUATORS, ActuatorProfile
 
 __all__ = [
     "ACTUATORS",
@@ -38,3 +47,36 @@ __all__ = [
     "StageTimeoutError",
     "open_stage",
 ]
+
+#: exported name -> module that defines it
+_EXPORTS: dict[str, str] = {
+    "DeviceInfo": "stage.api",
+    "Stage": "stage.api",
+    "StageStatus": "stage.api",
+    "LinkStats": "stage.connection",
+    "ConnectionLostError": "stage.errors",
+    "DeviceError": "stage.errors",
+    "LimitError": "stage.errors",
+    "MotionError": "stage.errors",
+    "ProtocolError": "stage.errors",
+    "StageError": "stage.errors",
+    "StageTimeoutError": "stage.errors",
+    "KDC101": "stage.kdc101",
+    "open_stage": "stage.kdc101",
+    "ACTUATORS": "stage.units",
+    "ActuatorProfile": "stage.units",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Import one of ``__all__`` on first access."""
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'stage' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
