@@ -49,7 +49,7 @@ __all__ = [
 ]
 
 #: exported name -> module that defines it
-_EXPORTS: dict[str, str] = {
+_LAZY: dict[str, str] = {
     "DeviceInfo": "stage.api",
     "Stage": "stage.api",
     "StageStatus": "stage.api",
@@ -70,7 +70,7 @@ _EXPORTS: dict[str, str] = {
 
 def __getattr__(name: str) -> Any:
     """Import one of ``__all__`` on first access."""
-    module = _EXPORTS.get(name)
+    module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'stage' has no attribute {name!r}")
     value = getattr(importlib.import_module(module), name)
@@ -79,4 +79,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_EXPORTS))
+    return sorted(set(globals()) | set(_LAZY))
