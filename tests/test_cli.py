@@ -114,3 +114,13 @@ def test_reports_exports_load_on_first_use() -> None:
     assert set(reports.__all__) <= set(dir(reports))
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         reports.nope  # noqa: B018
+
+
+def test_every_lazy_export_resolves() -> None:
+    import importlib
+
+    for name in ("ocfn", "reports", "stage", "inspection"):
+        package = importlib.import_module(name)
+        for export in package.__all__:
+            assert getattr(package, export) is not None, (name, export)
+        assert set(package.__all__) <= set(dir(package)) | {"__version__"}, name
