@@ -33,16 +33,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from inspection.errors import CameraError
+from ocfn.defaults import DEFAULT_MAX_RMS_PX
 
 if TYPE_CHECKING:
     import numpy as np
 
 _FRAME_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg")
-
-#: ``ocfn.calibration.DEFAULT_MAX_RMS_PX``, repeated here so that building the parser imports
-#: no NumPy (a test keeps them equal)
-DEFAULT_MAX_RMS_PX = 1.0
-
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``calibrate`` sub-command."""

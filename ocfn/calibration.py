@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from ocfn.calibration_fields import as_array, as_int_tuple, fail
+from ocfn.defaults import DEFAULT_MAX_RMS_PX
 from ocfn.errors import CalibrationError, FrameError
 from ocfn.io import write_text_atomic
 
@@ -310,10 +311,6 @@ def save_calibration(cal: Calibration, path: str | os.PathLike) -> Path:
         raise TypeError(f"save_calibration needs a Calibration, got {type(cal).__name__}")
     p = Path(path)
     return write_text_atomic(p, json.dumps(cal.to_dict(), indent=2) + "\n")
-
-
-#: the largest RMS reprojection error (px) of a calibration fit taken without a warning
-DEFAULT_MAX_RMS_PX = 1.0
 
 
 def rms_warning(cal: Calibration, *, max_rms_px: float = DEFAULT_MAX_RMS_PX,

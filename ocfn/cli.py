@@ -19,6 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import exitcodes
+from ocfn.defaults import DEFAULT_FUSION, FUSION_MODES
 from ocfn.outdir import OUTPUT_FILES, check_output_folder, make_staging, publish
 
 __all__ = ["OUTPUT_FILES", "register", "run_depth"]
@@ -50,12 +51,6 @@ def _pixel_count(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"expected a number of px >= 0, got {text!r}")
     return value
-
-
-#: ``ocfn.fusion.FUSION_MODES`` and ``DEFAULT_FUSION``, repeated here so that building the parser
-#: imports neither NumPy nor OpenCV (a test keeps them equal)
-FUSION_MODES = ("paper", "inverse", "robust")
-DEFAULT_FUSION = "robust"
 
 
 def register(subparsers) -> None:

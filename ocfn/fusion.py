@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ocfn.defaults import DEFAULT_FUSION, FUSION_MODES
 from ocfn.errors import FrameError, NoStereoMatchesError
 from ocfn.interpolate import fill_holes
 from ocfn.robust import huber_irls
@@ -55,10 +56,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: the named fusion modes (see the module docstring)
-FUSION_MODES: tuple[str, ...] = ("paper", "inverse", "robust")
-#: the default mode, chosen by ``benchmarks/fusion_modes.py`` (see ``docs/pipeline.md``)
-DEFAULT_FUSION = "robust"
 #: eq. 7: a 9×9 Gaussian; sigma is OpenCV's default for that size, 0.3·((9 - 1)/2 - 1) + 0.8
 GAUSSIAN_KSIZE = 9
 GAUSSIAN_SIGMA = 0.3 * ((GAUSSIAN_KSIZE - 1) * 0.5 - 1) + 0.8

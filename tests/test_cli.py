@@ -96,11 +96,24 @@ def test_building_the_parser_imports_no_heavy_library() -> None:
     assert out.strip() == "[]"
 
 
-def test_parser_constants_follow_the_calibration_module() -> None:
-    import ocfn.calibration
-    from inspection import calibrate_cli
+def test_parser_defaults_are_the_ones_the_code_applies() -> None:
+    """The defaults ``--help`` states are those the library uses when no option is given."""
+    import inspect
 
-    assert calibrate_cli.DEFAULT_MAX_RMS_PX == ocfn.calibration.DEFAULT_MAX_RMS_PX
+    from inspection.cli import build_parser
+    from ocfn.calibration import rms_warning
+    from ocfn.fusion import FUSION_MODES
+    from ocfn.options import PipelineOptions
+
+    parser = build_parser()
+    calibrate = parser.parse_args(["calibrate", "f.png", "--board", "9x6", "--square", "4",
+                                   "--out", "c.json"])
+    assert calibrate.max_rms_px == inspect.signature(rms_warning).parameters["max_rms_px"].default
+    depth = parser.parse_args(["depth", "f.png", "--calib", "c.json", "--out", "o"])
+    assert depth.fusion == PipelineOptions().fusion
+    depth_action = next(a for a in parser._subparsers._group_actions[0].choices["depth"]._actions
+                        if a.dest == "fusion")
+    assert tuple(depth_action.choices) == FUSION_MODES
 
 
 def test_reports_exports_load_on_first_use() -> None:

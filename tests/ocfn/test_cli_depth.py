@@ -146,10 +146,3 @@ def test_usage_errors(files, tmp_path, capsys):
     assert "go together" in capsys.readouterr().err
     assert _run(frame, "--calib", tmp_path / "none.json", "--out", tmp_path / "w") == 2
 
-
-def test_parser_constants_follow_the_fusion_module():
-    import ocfn.cli
-    import ocfn.fusion
-
-    assert ocfn.cli.FUSION_MODES == ocfn.fusion.FUSION_MODES
-    assert ocfn.cli.DEFAULT_FUSION == ocfn.fusion.DEFAULT_FUSION

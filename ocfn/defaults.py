@@ -1,0 +1,16 @@
+"""Defaults the command line states, in a module that imports nothing.
+
+The parsers of ``ocfn depth`` and ``ocfn calibrate`` read them from here, so that building them
+imports neither NumPy nor OpenCV; :mod:`ocfn.fusion` and :mod:`ocfn.calibration` re-export them.
+"""
+
+from __future__ import annotations
+
+#: the named fusion modes (see :mod:`ocfn.fusion`)
+FUSION_MODES: tuple[str, ...] = ("paper", "inverse", "robust")
+#: the default mode, chosen by ``benchmarks/fusion_modes.py`` (see ``docs/pipeline.md``)
+DEFAULT_FUSION = "robust"
+#: the largest RMS reprojection error (px) of a calibration fit taken without a warning
+DEFAULT_MAX_RMS_PX = 1.0
+
+__all__ = ["DEFAULT_FUSION", "DEFAULT_MAX_RMS_PX", "FUSION_MODES"]
