@@ -21,6 +21,7 @@ from runformat.schema import (
     ANALYSIS_FORMAT,
     CALIBRATED,
     CALIBRATION,
+    DECISION_RULES,
     FOLDERS,
     KINDS,
     LOCK,
@@ -51,7 +52,8 @@ from runformat.schema import (
     truth_file,
 )
 
-__all__ = ["ANALYSIS", "ANALYSIS_FORMAT", "CALIBRATED", "CALIBRATION", "FOLDERS", "KINDS",
+__all__ = ["ANALYSIS", "ANALYSIS_FORMAT", "CALIBRATED", "CALIBRATION", "DECISION_RULES", "FOLDERS",
+           "KINDS",
            "LOCK", "MANIFEST", "MANIFEST_FORMAT", "RECIPE", "RESULTS_CSV", "RESULTS_PARQUET",
            "STAMP_FORMAT", "STATUSES", "UTC_FORMAT", "VERDICTS", "AnalysisHeader",
            "CalibrationRef", "FileRef", "ManifestHeader", "RecipeRef", "RunFolderError",

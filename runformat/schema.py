@@ -19,6 +19,14 @@ ANALYSIS_FORMAT = "ocfn-analysis/1"
 STATUSES = ("running", "completed", "interrupted", "failed")
 VERDICTS = ("PASS", "FAIL", "INCOMPLETE", "NOT CONCLUSIVE")
 KINDS = ("stage_sweep", "card_depth", "single_shot", "calibration_capture")
+#: ``[acceptance] decision_rule`` -> the statement ``analysis.json`` records with it
+DECISION_RULES = {
+    "guarded": "ISO 14253-1 decision rule: PASS when the value is inside the limit by more than "
+               "its expanded uncertainty U, FAIL when outside by more than U, otherwise "
+               "NOT CONCLUSIVE",
+    "simple": "simple acceptance: PASS when the measured value is within the limit, U not "
+              "considered (a value just inside the limit may be outside it)",
+}
 
 MANIFEST = "manifest.json"
 ANALYSIS = "analysis.json"
@@ -290,7 +298,8 @@ def require(data: dict[str, Any], key: str, types: type, path: Path,
     return data[key]
 
 
-__all__ = ["ANALYSIS", "ANALYSIS_FORMAT", "CALIBRATED", "CALIBRATION", "FOLDERS", "KINDS",
+__all__ = ["ANALYSIS", "ANALYSIS_FORMAT", "CALIBRATED", "CALIBRATION", "DECISION_RULES", "FOLDERS",
+           "KINDS",
            "LOCK", "MANIFEST", "MANIFEST_FORMAT", "RECIPE", "RESULTS_CSV", "RESULTS_PARQUET",
            "STAMP_FORMAT", "STATUSES", "UTC_FORMAT", "VERDICTS", "AnalysisHeader",
            "CalibrationRef", "FileRef", "ManifestHeader", "RecipeRef", "StepEntry", "depth_file",

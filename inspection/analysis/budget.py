@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from runformat import DECISION_RULES
 from runformat import finite_or_none as _f
 
 K = 2.0
@@ -358,13 +359,7 @@ def format_measurement(value: float | None, U: float | None, unit: str = "") -> 
 
 
 # --- decisions ------------------------------------------------------------------------------
-RULES = {
-    "guarded": "ISO 14253-1 decision rule: PASS when the value is inside the limit by more than "
-               "its expanded uncertainty U, FAIL when outside by more than U, otherwise "
-               "NOT CONCLUSIVE",
-    "simple": "simple acceptance: PASS when the measured value is within the limit, U not "
-              "considered (a value just inside the limit may be outside it)",
-}
+RULES = DECISION_RULES  # the rules' names and statements belong to the run folder's format
 NOT_CONCLUSIVE = "NOT CONCLUSIVE"
 NOT_MEASURABLE = "NOT MEASURABLE"
 

@@ -7,6 +7,7 @@ from typing import Any
 
 from inspection.recipe.fields import Checker, Rule, show
 from inspection.recipe.specs import Criterion
+from runformat import DECISION_RULES
 
 #: acceptance criteria each kind can judge: name -> (unit, description)
 CRITERIA: dict[str, dict[str, tuple[str, str]]] = {
@@ -35,8 +36,6 @@ CRITERIA: dict[str, dict[str, tuple[str, str]]] = {
         "rms_reprojection_px": ("px", "overall RMS reprojection error"),
     },
 }
-#: decision rules of ``[acceptance] decision_rule`` (inspection.analysis.budget.RULES)
-DECISION_RULES = ("guarded", "simple")
 UNIT_ALIASES = {"µm": "um", "μm": "um", "percent": "%", "": "1"}
 
 
@@ -96,5 +95,5 @@ def read_decision_rule(check: Checker, data: dict[str, Any]) -> str:
     if not isinstance(table, dict):
         return "guarded"
     rule = check.value(table, "decision_rule", "acceptance", "string",
-                       check=Rule(choices=DECISION_RULES))
+                       check=Rule(choices=tuple(DECISION_RULES)))
     return rule or "guarded"
