@@ -30,7 +30,10 @@ doffs 0, which is exact for disparity (depth is only an intermediate here). Its 
 range is the one the README's ``ndisp`` bound gives: disparities 1 .. ndisp px. Nothing is tuned
 to the ground truth.
 
-Run: ``.venv/bin/python benchmarks/middlebury.py [--scenes NAME ...]``
+``--on-reject start`` keeps SGBM's value where the refinement does not refine a pixel
+(:attr:`ocfn.refine.RefineParams.on_reject`), to compare with the default.
+
+Run: ``.venv/bin/python benchmarks/middlebury.py [--scenes NAME ...] [--on-reject MODE]``
 """
 
 from __future__ import annotations
@@ -52,6 +55,7 @@ sys.path.insert(0, str(ROOT))
 from ocfn.calibration import Calibration  # noqa: E402
 from ocfn.io import read_pfm  # noqa: E402
 from ocfn.pipeline import PipelineOptions, run_pipeline_rectified  # noqa: E402
+from ocfn.refine import ON_REJECT, RefineParams  # noqa: E402
 
 
 def data_dir() -> Path:
@@ -211,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="*", help="scene folder names (default: all)")
     ap.add_argument("--no-refine", action="store_true", help="run the pipeline without refinement")
+    ap.add_argument("--on-reject", choices=ON_REJECT, default=RefineParams().on_reject,
+                    help="what a pixel the refinement does not refine gets (default: %(default)s)")
     args = ap.parse_args(argv)
     root = data_dir()
     if not root.is_dir():
@@ -219,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     dirs = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("mb"))
     if args.scenes:
         dirs = [p for p in dirs if p.name in set(args.scenes)]
-    options = PipelineOptions(refine=not args.no_refine)
+    options = PipelineOptions(refine=not args.no_refine,
+                              refinement=RefineParams(on_reject=args.on_reject))
     cols = " | ".join(f"{m + ' bad2':>14s} {'dens':>5s} {'MAE':>5s}" for m in METHODS)
     print(f"{'scene':22s} | {cols} | {'pfm bg-fill':>11s} {'t[s]':>5s}")
     rows = []

@@ -22,7 +22,7 @@ import numpy as np
 import exitcodes
 import runformat
 from inspection.analysis.regions import fit_regions, grid_regions, shot_regions, target_box
-from inspection.analysis.truth import truth_comparison
+from inspection.analysis.truth import measured_stereo, truth_comparison
 from inspection.errors import CameraError, RunError
 from inspection.plans import (
     Analyse,
@@ -142,14 +142,16 @@ class Runner:
         store = ctx.store
         entry = ctx.entry
         entry["depth"] = store.write_float(runformat.depth_file(step), first.depth)
-        entry["stereo_depth"] = store.write_float(runformat.stereo_file(step), first.stereo_depth)
+        entry["stereo_depth"] = store.write_float(runformat.stereo_file(step),
+                                                  measured_stereo(first))
         entry["summary"] = store.write_json(runformat.summary_file(step), first.summary())
         truth = getattr(ctx.captures[0], "truth", None)
         truth_depth = _truth_field(truth, "depth_mm")
         if truth_depth is not None:
             entry["truth"] = store.write_float(runformat.truth_file(step), truth_depth)
         source = measure_source(ctx.recipe)
-        maps = [r.stereo_depth if source == "stereo" else r.depth for r in results]
+        # measured on the refined stereo pixels (the others keep SGBM's pixel-locked value)
+        maps = [measured_stereo(r) if source == "stereo" else r.depth for r in results]
         protocol = ctx.recipe.protocol
         if isinstance(protocol, SweepSpec):
             box = store.manifest.get("target", {}).get("box_px")
@@ -165,7 +167,7 @@ class Runner:
         rows = fit_regions(maps, regions, P1=first.P1, robust=robust, trim_sigma=trim,
                            truth_depth=truth_depth, truth_labels=_truth_field(truth, "labels"),
                            truth_names=_truth_field(truth, "label_names"),
-                           reference_maps=[r.stereo_depth for r in results]
+                           reference_maps=[measured_stereo(r) for r in results]
                            if source == "fused" else None)
         for row in rows:
             if row.get("mask_array") is not None:

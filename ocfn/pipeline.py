@@ -52,7 +52,7 @@ from ocfn.image import grey, normalise
 from ocfn.mono import load_mono
 from ocfn.options import PipelineOptions
 from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
-from ocfn.refine import prefilter_pair, refine_disparity
+from ocfn.refine import prefilter_pair, refine_with_mask
 from ocfn.stages import bit_depth, judge, search_range
 from ocfn.stereo import compute_disparity_full_width, within_working_range
 from ocfn.trust import assess, edge_fraction
@@ -73,7 +73,9 @@ class DepthResult:
     ``confidence`` float32 in [0, 1] (w, eq. 7); ``disparity`` float32 px, NaN where unknown;
     ``rectified_left`` the rectified left image; ``fit`` ``{a, b, n, ...}``; ``timings_s`` stage
     -> seconds and ``total``; ``valid_fraction`` of pixels with stereo depth; ``R1`` (3, 3) and
-    ``P1`` (3, 4) of the rectified left camera; ``warnings``.
+    ``P1`` (3, 4) of the rectified left camera; ``warnings``; ``refined`` (H, W) bool, the
+    pixels whose disparity is the sub-pixel refinement's estimate (the others keep SGBM's value:
+    :meth:`measured_stereo_depth` leaves them out).
     """
 
     depth: np.ndarray
@@ -93,6 +95,19 @@ class DepthResult:
     depth_is_metric: bool = True
     depth_range: dict | None = None
     checks: dict = field(default_factory=dict)
+    refined: np.ndarray | None = None
+
+    def measured_stereo_depth(self) -> np.ndarray:
+        """``stereo_depth`` on the refined pixels alone (NaN elsewhere), float32 mm.
+
+        The pixels the sub-pixel refinement did not refine keep SGBM's value in ``disparity``
+        and ``stereo_depth`` (:attr:`ocfn.refine.RefineParams.on_reject`), which is biased
+        toward whole pixels; measurements use this map. Without the refinement, or when the
+        result does not say, the whole ``stereo_depth``.
+        """
+        if self.refined is None or not self.options.refine:
+            return self.stereo_depth
+        return np.where(self.refined, self.stereo_depth, np.float32(np.nan)).astype(np.float32)
 
     def summary(self) -> dict:
         """What ``summary.json`` holds: timings, the scale fit, coverage, ``R1`` and ``P1``."""
@@ -120,6 +135,8 @@ class DepthResult:
             "disparity_search_px": list(self.search) if self.search else None,
             "fit": dict(self.fit),
             "valid_fraction": self.valid_fraction,
+            "refined_fraction": (float(self.refined.mean()) if self.refined is not None
+                                 else None),
             "depth_is_metric": self.depth_is_metric,
             "checks": dict(self.checks),
             "depth_mm": stats,
@@ -256,10 +273,11 @@ def _run(
     t = lap("prefilter", t)
     log.debug("views pre-filtered once for the refinement and the verification: %s",
               views is not None)
+    refined = np.zeros(disparity.shape, bool)
     if options.refine:
-        disparity = (refine_disparity(*views, disparity, refinement, prefiltered=True)
-                     if views is not None
-                     else refine_disparity(left, right, disparity, refinement))
+        disparity, refined = (refine_with_mask(*views, disparity, refinement, prefiltered=True)
+                              if views is not None
+                              else refine_with_mask(left, right, disparity, refinement))
     t = lap("refine", t)
     if verify is not None:
         disparity = (distinct_matches(*views, disparity, verify, prefiltered=True)
@@ -272,10 +290,17 @@ def _run(
     stereo_depth = depth_from_disparity(disparity, geometry)
     valid = np.isfinite(stereo_depth)
     disparity[~valid] = np.nan  # d + doffs <= 0 has no depth either
+    refined &= valid
+    if options.refine and not refined.all() and refined.sum() < valid.sum():
+        # the refined pixels are cleaned as a map of their own: an island of them joined to
+        # the rest only through kept start values is what the cleaning drops without them
+        refined &= np.isfinite(remove_small_regions(np.where(refined, disparity, np.nan),
+                                                    min_region_px=options.min_region_px))
     valid_fraction = float(valid.mean())
     t = lap("depth", t)
     common: dict[str, Any] = dict(
         disparity=disparity,
+        refined=refined,
         rectified_left=left,
         valid_fraction=valid_fraction,
         R1=R1,

@@ -9,16 +9,27 @@ import numpy as np
 from inspection.errors import RunError
 
 
+def measured_stereo(result: Any) -> np.ndarray:
+    """The stereo depth a measurement uses: the refined pixels alone where the result says
+    which (:meth:`ocfn.pipeline.DepthResult.measured_stereo_depth`), else ``stereo_depth``."""
+    measured = getattr(result, "measured_stereo_depth", None)
+    return measured() if callable(measured) else result.stereo_depth
+
+
 def truth_comparison(result: Any, truth: np.ndarray, labels: np.ndarray | None,
                      names: dict[int, str]) -> dict[str, Any]:
-    """Fused (OCFN) and stereo-only depth against the ground truth, whole view and by object."""
+    """Fused (OCFN) and stereo-only depth against the ground truth, whole view and by object.
+
+    The stereo depth is the one measurements use: the refined pixels
+    (:meth:`ocfn.pipeline.DepthResult.measured_stereo_depth`) where the result says which.
+    """
+    stereo = measured_stereo(result)
     out: dict[str, Any] = {"fused": depth_against_truth(result.depth, truth),
-                           "stereo": depth_against_truth(result.stereo_depth, truth)}
+                           "stereo": depth_against_truth(stereo, truth)}
     if labels is not None and names:
         out["by_object"] = {
             name: {"fused": depth_against_truth(result.depth, truth, where=labels == label),
-                   "stereo": depth_against_truth(result.stereo_depth, truth,
-                                                 where=labels == label)}
+                   "stereo": depth_against_truth(stereo, truth, where=labels == label)}
             for label, name in sorted(names.items())}
     return out
 
@@ -50,4 +61,4 @@ def depth_against_truth(depth: np.ndarray, truth: np.ndarray, *,
             "n_px": int(both.sum())}
 
 
-__all__ = ["depth_against_truth", "truth_comparison"]
+__all__ = ["depth_against_truth", "measured_stereo", "truth_comparison"]

@@ -44,9 +44,11 @@ window still holds the pixel): of those that refined cleanly, the one whose own 
 disparities fit a plane best, and only where that plane agrees with the pixel's own start
 within ``max_change`` (a window on the other side of the edge does not). Rejection is left for
 pixels where nothing fits: no clean window holds them, the estimate moves by more than
-``max_change`` px, the window has no texture or the match leaves the right view. Those become
-NaN (``on_reject="nan"``, the default) or keep their SGBM value (``"keep"``). Pixels without an
-SGBM disparity stay NaN (the left-right mask is kept).
+``max_change`` px, the window has no texture or the match leaves the right view. Those keep
+NaN (``on_reject="nan"``, the default), keep their SGBM value (``"start"``: except where the
+pixel matches nothing or its match leaves the view) or keep it everywhere (``"keep"``);
+:func:`refine_with_mask` returns which pixels hold the refinement's own estimate. Pixels
+without an SGBM disparity stay NaN (the left-right mask is kept).
 
 Occlusions. A pixel whose 3×3 neighbourhood leaves residuals far above the image's noise
 (Tukey weights, ``robust``) matches nothing: visible in one view only, or its window mixes two
@@ -61,8 +63,9 @@ the spline is :mod:`ocfn.bspline`, the strip pool :mod:`ocfn.pool`.
 
 from __future__ import annotations
 
-from ocfn.refine.driver import refine_disparity
-from ocfn.refine.params import RefineParams
+from ocfn.refine.driver import refine_disparity, refine_with_mask
+from ocfn.refine.params import ON_REJECT, RefineParams
 from ocfn.refine.prefilter import prefilter, prefilter_pair
 
-__all__ = ["RefineParams", "prefilter", "prefilter_pair", "refine_disparity"]
+__all__ = ["ON_REJECT", "RefineParams", "prefilter", "prefilter_pair", "refine_disparity",
+           "refine_with_mask"]

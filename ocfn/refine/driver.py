@@ -24,7 +24,7 @@ from ocfn.refine.moments import WindowMoments, compact_plane, solve_plane, windo
 from ocfn.refine.params import RefineParams
 from ocfn.refine.prefilter import prepare
 
-__all__ = ["refine_disparity"]
+__all__ = ["refine_disparity", "refine_with_mask"]
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +70,7 @@ class _Refinement:
         self.num = np.empty((h, w), np.float32)
         self.gg = np.empty((h, w), np.float32)
         self.ok = np.empty((h, w), bool)
+        self.unmatched = np.zeros((h, w), bool)  # matches nothing here (occluded, off the view)
         self.slope_x = np.zeros((h, w), np.float32) if self.affine else None
         self.slope_y = np.zeros((h, w), np.float32) if self.affine else None
         self.resid = np.zeros((h, w), np.float32)
@@ -269,11 +270,17 @@ class _Refinement:
         r0, r1 = self.strips[index]
         a0, a1, o0, o1 = self.span(index)
         o = self.ok[r0:r1]
+        lost = self.unmatched[r0:r1]
+        np.logical_and(self.valid[r0:r1], ~self.inside[r0:r1], out=lost)
+        lost &= self.active[r0:r1]  # refined, but the match left the right view
         o &= self.box(self.grad_l2[a0:a1], True)[o0:o1] >= self.threshold
         o &= np.abs(self.d[r0:r1] - self.d0[r0:r1]) <= self.params.max_change
         if self.params.robust and self.scale > 0:  # its neighbourhood matches nothing: occluded
-            o &= (cv2.blur(self.weight[a0:a1], (3, 3), borderType=cv2.BORDER_REFLECT)[o0:o1]
-                  >= _OCCLUDED)
+            occluded = (cv2.blur(self.weight[a0:a1], (3, 3), borderType=cv2.BORDER_REFLECT)[o0:o1]
+                        < _OCCLUDED)
+            occluded &= self.active[r0:r1]
+            lost |= occluded
+            o &= ~occluded
 
     def accept(self) -> None:
         """The acceptance tests, then the shifted windows' planes at depth edges."""
@@ -298,21 +305,64 @@ class _Refinement:
             fits = ((n >= 1) & (n <= self.w - 3)
                     & (np.square(1 - np.minimum(u * u, 1)) >= _OCCLUDED))
             self.ok[ys[~fits], xs[~fits]] = False
+            self.unmatched[ys[~fits], xs[~fits]] = True
 
-    def result(self) -> np.ndarray:
+    def starts_that_match(self) -> None:
+        """For ``on_reject="start"``: a start value kept must match there itself.
+
+        The Tukey weights of the residuals at the start disparities, with the refined pixels'
+        own weights, averaged over 3×3 as in :meth:`finish`: an unrefined pixel whose
+        neighbourhood keeps less than ``_OCCLUDED`` of its weight at SGBM's value (an
+        occluded pixel given a nearer surface's disparity: SGBM's fattening), or whose match
+        at its start leaves the right view, matches nothing and gets no value. (Averaged over
+        the column alone, 1×3, it dropped more correct matches on the Middlebury scenes and
+        kept more of a synthetic occluded strip.)
+        """
+        keep = self.valid & ~self.ok & ~self.unmatched
+        if not (self.params.robust and self.scale > 0 and keep.any()):
+            return
+        start = self.d0
+        whole = np.floor(start)
+        n = (self.xs1 - whole).astype(np.float32)
+        f = (whole + 1 - start).astype(np.float32)
+        value, _ = bspline.evaluate(self.coeffs, n, f, self.ys)
+        u = (self.L - value) * np.float32(1 / self.scale)
+        weight = np.square(np.maximum(1 - u * u, 0))
+        off_view = (n < 1) | (n > self.w - 3)
+        weight[off_view] = 0
+        np.copyto(weight, self.weight, where=self.ok)
+        mean = cv2.blur(weight, (3, 3), borderType=cv2.BORDER_REFLECT)
+        self.unmatched |= keep & ((mean < _OCCLUDED) | off_view)
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
         d, reject = self.d, ~self.ok
-        if self.params.on_reject == "keep":
-            d[reject] = self.disparity[reject]
-        else:
+        self.unmatched &= reject
+        how = self.params.on_reject
+        if how == "nan":
             d[reject] = np.nan
+        else:
+            d[reject] = self.disparity[reject]
+            if how == "start":
+                d[self.unmatched] = np.nan
         d[~self.valid] = np.nan
-        return d
+        return d, self.ok & self.valid
 
 
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                      params: RefineParams = _DEFAULTS, *,
                      prefiltered: bool = False) -> np.ndarray:
     """Refine a disparity map to unbiased sub-pixel precision (:mod:`ocfn.refine`).
+
+    The disparity of :func:`refine_with_mask`, without the mask; parameters, returns and
+    raises as there.
+    """
+    return refine_with_mask(left, right, disparity, params, prefiltered=prefiltered)[0]
+
+
+def refine_with_mask(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+                     params: RefineParams = _DEFAULTS, *,
+                     prefiltered: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Refine a disparity map to unbiased sub-pixel precision, and say which pixels were.
 
     Parameters
     ----------
@@ -331,9 +381,11 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
 
     Returns
     -------
-    ndarray, shape (H, W), float32, px
-        Refined disparity; NaN where the input was NaN; NaN (or the start value, see
-        ``params.on_reject``) where the pixel was not refined.
+    disparity : ndarray, shape (H, W), float32, px
+        Refined disparity; NaN where the input was NaN; where the pixel was not refined, its
+        start value or NaN as ``params.on_reject`` says.
+    refined : ndarray, shape (H, W), bool
+        The pixels whose value is the refinement's estimate.
 
     Raises
     ------
@@ -348,16 +400,18 @@ def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                          f"{R.shape}, disparity {disparity.shape}")
     if not np.isfinite(disparity).any():
         log.debug("refine_disparity: no start disparity, nothing to refine")
-        return np.full(L.shape, np.nan, np.float32)
+        return np.full(L.shape, np.nan, np.float32), np.zeros(L.shape, bool)
     began = time.perf_counter()
     run = _Refinement(L, R, disparity, params)
     run.start()
     passes = run.iterate()
     run.accept()
-    out = run.result()
+    if params.on_reject == "start":
+        run.starts_that_match()
+    out, refined = run.result()
     if log.isEnabledFor(logging.DEBUG):
         log.debug("refine_disparity: %d×%d px, %d pass(es), %.1f %% of the valid start refined, "
                   "Tukey scale %.3g, %.3f s", L.shape[1], L.shape[0], passes,
                   100.0 * np.count_nonzero(run.ok) / max(int(np.count_nonzero(run.valid)), 1),
                   run.scale, time.perf_counter() - began)
-    return out
+    return out, refined

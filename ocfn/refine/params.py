@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["RefineParams"]
+__all__ = ["ON_REJECT", "RefineParams"]
+
+#: what a valid pixel that is not refined gets (:attr:`RefineParams.on_reject`)
+ON_REJECT = ("start", "keep", "nan")
 
 
 @dataclass(frozen=True)
@@ -51,7 +54,19 @@ class RefineParams:
         shifted window's plane whose own weight there is below 0.25. They do not weigh the fit.
     on_reject : str
         What a valid pixel that is not refined (an edge, no texture, no convergence) gets:
-        ``"nan"`` (default: no disparity) or ``"keep"`` its SGBM start value.
+        ``"nan"`` (default) no disparity; ``"start"`` its SGBM start value, except where it
+        matches nothing (the ``robust`` test: occluded, or a window across two surfaces) or its
+        match leaves the right view (NaN there); ``"keep"`` its start value everywhere.
+        :func:`~ocfn.refine.refine_with_mask` says which pixels were refined, and measurements
+        use those alone (:meth:`ocfn.pipeline.DepthResult.measured_stereo_depth`), so a kept
+        start value never enters one; the fusion uses every answer. Measured
+        (``benchmarks/middlebury.py --on-reject``, 25 real Middlebury scenes, a hole counted
+        as bad): ``"nan"`` answers 47.9 % of the pixels (bad-2.0 53.3 %, mean error on the
+        answered 0.54 px; fused map bad-2.0 23.8 %), ``"start"`` 63.8 % (39.3 %, 0.77 px;
+        19.0 %), ``"keep"`` 77.1 % (28.4 %, 1.10 px; 17.3 %). On the virtual rig's cards
+        ``"start"`` brings back SGBM's mismatches on the weakly textured far cards into the
+        fused map, on which the cards are found: the card test's largest error rose from 0.04 %
+        to 0.18 %. Hence the default.
     """
 
     iterations: int = 2
@@ -78,6 +93,7 @@ class RefineParams:
             raise ValueError("sigma must be >= 0 and max_change > 0")
         if self.model not in ("affine", "constant"):
             raise ValueError(f"model must be 'affine' or 'constant', got {self.model!r}")
-        if self.on_reject not in ("keep", "nan"):
-            raise ValueError(f"on_reject must be 'keep' or 'nan', got {self.on_reject!r}")
+        if self.on_reject not in ON_REJECT:
+            raise ValueError(f"on_reject must be one of {', '.join(map(repr, ON_REJECT))}, "
+                             f"got {self.on_reject!r}")
 

@@ -199,3 +199,30 @@ def test_plain_surface_gives_no_gross_stereo_mismatches():
     after = gross_share(PipelineOptions())
     assert before > 0.3  # the failure this guards against
     assert after < 0.005
+
+
+def test_kept_start_values_are_answers_but_never_measured(scene):
+    # on_reject="start": the pixels the refinement does not refine keep SGBM's value in the
+    # disparity and the stereo depth (the fusion uses them); measurements see refined pixels
+    from ocfn.refine import RefineParams
+
+    left, right, _ = scene
+    cal = calibration()
+    default = run_pipeline_rectified(left, right, cal)
+    kept = run_pipeline_rectified(left, right, cal,
+                                  PipelineOptions(refinement=RefineParams(on_reject="start")))
+    for result in (default, kept):
+        assert result.refined is not None and result.refined.dtype == bool
+        assert not result.refined[~np.isfinite(result.stereo_depth)].any()
+        measured = result.measured_stereo_depth()
+        np.testing.assert_array_equal(np.isfinite(measured), result.refined)
+        np.testing.assert_array_equal(measured[result.refined],
+                                      result.stereo_depth[result.refined])
+        assert result.summary()["refined_fraction"] == pytest.approx(result.refined.mean())
+    # "nan" (the default): every answer is refined
+    np.testing.assert_array_equal(default.refined, np.isfinite(default.stereo_depth))
+    assert (np.isfinite(kept.stereo_depth) & ~kept.refined).any()
+    assert np.isfinite(kept.stereo_depth).sum() > np.isfinite(default.stereo_depth).sum()
+    # without the refinement every answer is SGBM's and the whole stereo depth is measured
+    plain = run_pipeline_rectified(left, right, cal, FAST)
+    np.testing.assert_array_equal(plain.measured_stereo_depth(), plain.stereo_depth)

@@ -7,7 +7,7 @@ import pytest
 
 from ocfn.bspline import coefficients as bspline_coefficients
 from ocfn.errors import FrameError
-from ocfn.refine import RefineParams, refine_disparity
+from ocfn.refine import RefineParams, refine_disparity, refine_with_mask
 from ocfn.stereo import DisparityRange, compute_disparity
 from tests.helpers.textures import band_limited_texture
 
@@ -287,3 +287,55 @@ def test_plane_only_where_used_changes_nothing(rng, monkeypatch, strip):
     whole = refine_disparity(left, right, sgbm)
     assert np.isfinite(whole).mean() > 0.5
     np.testing.assert_array_equal(compact, whole)
+
+
+def test_start_mode_keeps_unrefined_starts_and_says_which(rng):
+    # the textureless band of a printed plane cannot be refined: "start" keeps SGBM's value
+    # there and the mask says it is not refined; "nan" drops it; both refine the rest alike
+    tex = band_limited_texture(rng)
+    yy, xx = np.mgrid[:80, :200].astype(np.float64)
+    scale = 400.0 / tex(xx, yy).std()
+    ramp = np.clip((np.abs(xx - 120.0) - 40.0) / 5.0, 0.0, 1.0)
+    left = np.round(2048 + scale * tex(xx, yy) * (0.5 - 0.5 * np.cos(np.pi * ramp)))
+    shifted = np.clip((np.abs(xx + 20.3 - 120.0) - 40.0) / 5.0, 0.0, 1.0)
+    right = np.round(2048 + scale * tex(xx + 20.3, yy) * (0.5 - 0.5 * np.cos(np.pi * shifted)))
+    start = np.full((80, 200), 20.3, np.float32)
+    start[:, 80:160] = 20.5
+    start[:, :30] = np.nan
+    views = (left.astype(np.uint16), right.astype(np.uint16))
+    dropped, refined_nan = refine_with_mask(*views, start, RefineParams(on_reject="nan"))
+    kept, refined = refine_with_mask(*views, start, RefineParams(on_reject="start"))
+    np.testing.assert_array_equal(refined, refined_nan)
+    np.testing.assert_array_equal(refined, np.isfinite(dropped))  # "nan": answered = refined
+    band = (slice(10, 70), slice(100, 140))
+    assert not refined[band].any()
+    np.testing.assert_array_equal(kept[band], start[band])  # the start value, untouched
+    np.testing.assert_array_equal(kept[refined], dropped[refined])
+    assert np.isnan(kept[:, :30]).all() and not refined[:, :30].any()  # no start, no answer
+    assert refine_disparity(*views, start, RefineParams(on_reject="start")) is not None
+
+
+def test_start_mode_still_drops_the_occluded_strip(rng):
+    # a pixel that matches nothing (hidden in the right view) gets no value in "start" mode:
+    # only pixels the refinement could not model keep SGBM's start
+    h, w, x0, d_back, d_front = 90, 220, 120, 20.0, 26.0
+    tex_b, tex_f = band_limited_texture(rng), band_limited_texture(rng)
+    yy, xx = np.mgrid[:h, :w].astype(np.float64)
+    front_l = xx >= x0
+    left = np.where(front_l, tex_f(xx, yy), tex_b(xx, yy))
+    right = np.where(xx + d_front >= x0, tex_f(xx + d_front, yy), tex_b(xx + d_back, yy))
+    views = [np.clip(np.round(2048 + im / left.std() * 400 + rng.normal(0, 1.0, im.shape)),
+                     0, 4095).astype(np.uint16) for im in (left, right)]
+    occluded = (xx >= x0 - (d_front - d_back)) & ~front_l
+    start = np.where(front_l | occluded, d_front, d_back).astype(np.float32)  # SGBM-like fattening
+    start[:, :24] = np.nan
+    out, refined = refine_with_mask(*views, start, RefineParams(on_reject="start"))
+    rows = slice(12, -12)
+    # without the check at the start values 82 % of the strip kept the fattened 26 px; with it
+    # 13 % (pixels next to the object, whose 3x3 neighbourhood holds matching object pixels;
+    # a few are refined, as with on_reject="nan")
+    assert np.isfinite(out[rows][occluded[rows]]).mean() < 0.15
+    assert refined[rows][occluded[rows]].mean() < 0.1  # 8 % here
+    unrefined = np.isfinite(out) & ~refined
+    assert unrefined.any()  # some pixels keep their start (edge windows that fit nothing)
+    np.testing.assert_array_equal(out[unrefined], start[unrefined])
