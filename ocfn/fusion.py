@@ -21,6 +21,16 @@ Three named modes choose the alignment of stage one; stage two is the same for a
     otherwise), fitted by Huber-weighted iteratively reweighted least squares, so that stereo
     mismatches do not pull the scale.
 
+What the product adds: **stereo passes through**. Eq. 8 at a stereo pixel gives
+``w·D_scaled + (1 - w)·D_abs``, i.e. it moves the stereo depth toward the prior by
+``w·(D_scaled - D_abs)``; ``w`` is close to 1 wherever the two nearly agree, so the fused map
+there carries the prior's error, not the stereo's noise, and a plane measured on it is biased by
+the prior. In the ``inverse`` and
+``robust`` modes (``robust`` is the default) :func:`fuse` therefore ends with a snap: every pixel
+with a stereo depth takes that depth, and eq. 8 fills only the holes, so measuring on
+``depth.tiff`` is measuring on the stereo wherever the stereo answered. ``paper`` is eq. 3–8
+exactly, with no snap, for comparison with the paper.
+
 Speed: eq. 8 needs ``Interp`` only where ``w < 1``, i.e. within 4 px of a stereo pixel that
 disagrees with the prior. ``w`` is computed as ``1 - G * (1 - C)`` (``G`` the Gaussian kernel,
 which sums to one), so it is exactly 1 wherever the 9×9 window holds no disagreeing stereo
@@ -230,7 +240,8 @@ def fuse(
     *,
     mode: str = DEFAULT_FUSION,
     kind: str = "depth",
-    keep_stereo: bool = False,
+    keep_stereo: bool | None = None,
+    guide: np.ndarray | None = None,
 ) -> FusionResult:
     """Fuse a relative depth with the cleaned stereo depth (paper eq. 3–8).
 
@@ -244,14 +255,14 @@ def fuse(
         How stage one aligns the prior (module docstring).
     kind : {"depth", "inverse_depth"}
         What the prior's values are like.
-    keep_stereo : bool, optional
-        Where the stereo depth has a value, the fused depth is that value (eq. 8's blend only
-        fills the other pixels), so that measuring on the fused map is as good as on the
-        stereo map: eq. 8 biases a stereo pixel toward the prior by ``w·(D_scaled - D_abs)``.
-        Default False (eq. 8 everywhere). Not yet the default: on the virtual rig's card scene
-        the card masks, found on the fused map, then lose cards 10 and J entirely to the
-        occluding-edge margin (the snapped map has the stereo's holes and steps where eq. 8's
-        map is smooth).
+    keep_stereo : bool or None, optional
+        Where the stereo depth has a value, the fused depth is that value; eq. 8's blend fills
+        the other pixels (module docstring, "What the product adds"). None (default): on for
+        ``"inverse"`` and ``"robust"``, off for ``"paper"``, which stays eq. 3–8 exactly.
+    guide : ndarray, shape (H, W), optional
+        The rectified left image: ``Interp`` then splits a hole at the strongest significant
+        image edge in it instead of bridging it with a ramp (:func:`ocfn.interpolate.fill_holes`).
+        Default None: the scan-line interpolation of the paper's ``Interp``.
 
     Returns
     -------
@@ -306,7 +317,7 @@ def fuse(
     timings["smoothing"] = t3 - t2
 
     needed = weight < 1.0
-    interp = fill_holes(stereo_depth, where=needed)
+    interp = fill_holes(stereo_depth, where=needed, guide=guide)
     t4 = time.perf_counter()
     timings["interpolation"] = t4 - t3
 
@@ -315,7 +326,9 @@ def fuse(
     correction *= np.float32(1.0) - weight
     np.copyto(correction, np.float32(0.0), where=~needed)
     fused = scaled + correction
-    if keep_stereo:
+    if keep_stereo is None:
+        keep_stereo = mode != "paper"
+    if keep_stereo:  # the product's snap: stereo pixels pass through (module docstring)
         answered = np.isfinite(stereo_depth)
         np.copyto(fused, stereo_depth, where=answered)
     timings["blend"] = time.perf_counter() - t4

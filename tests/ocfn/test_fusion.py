@@ -147,7 +147,7 @@ def test_bad_input_is_refused():
         fit_scale(good, good, space="log")
 
 
-def test_keep_stereo_returns_the_stereo_depth_where_it_answers():
+def test_stereo_pixels_pass_through_the_fused_map_by_default_but_not_in_paper_mode():
     rng = np.random.default_rng(3)
     h, w = 40, 60
     truth = np.linspace(200.0, 260.0, w, dtype=np.float32)[None, :].repeat(h, 0)
@@ -155,9 +155,15 @@ def test_keep_stereo_returns_the_stereo_depth_where_it_answers():
     stereo[:, 20:35] = np.nan
     prior = (truth * 1.02 + 3.0).astype(np.float32)  # a prior slightly off in scale
     prior += rng.normal(0, 0.5, truth.shape).astype(np.float32)
-    plain = fuse(prior, stereo, mode="robust")
-    kept = fuse(prior, stereo, mode="robust", keep_stereo=True)
+    plain = fuse(prior, stereo, mode="robust", keep_stereo=False)
+    kept = fuse(prior, stereo, mode="robust")
     answered = np.isfinite(stereo)
     assert np.array_equal(kept.depth[answered], stereo[answered])
+    # within the stereo's noise of the truth, where eq. 8 pulls toward the prior's bias
+    assert np.abs(kept.depth[answered] - truth[answered]).max() < 5 * 0.05
     assert np.abs(plain.depth[answered] - stereo[answered]).max() > 0.05  # eq. 8 moves them
     np.testing.assert_array_equal(kept.depth[~answered], plain.depth[~answered])
+    paper = fuse(prior, stereo, mode="paper")  # eq. 3-8 exactly: no snap
+    exact = fuse(prior, stereo, mode="paper", keep_stereo=False)
+    np.testing.assert_array_equal(paper.depth, exact.depth)
+    assert np.abs(paper.depth[answered] - stereo[answered]).max() > 0.05
