@@ -19,16 +19,23 @@ Only the pixels where the fused result depends on ``Interp`` need it (eq. 8 weig
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy import ndimage
 
 from ocfn.errors import FrameError
 
-__all__ = ["fill_holes"]
+__all__ = ["EDGE_SIGMAS", "edge_strength", "fill_holes"]
+
+#: an image edge that splits a hole run is stronger than this many noise deviations (the
+#: robust spread of neighbour differences over the whole image): far above the noise, whose
+#: largest of a million Gaussian differences is about 5 deviations
+EDGE_SIGMAS = 8.0
 
 
 def _scanline(
-    values: np.ndarray, valid: np.ndarray, where: np.ndarray | None
+    values: np.ndarray, valid: np.ndarray, where: np.ndarray | None,
+    cut: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Interpolate every hole run of every row between its two valid end pixels.
 
@@ -36,6 +43,12 @@ def _scanline(
     few operations per hole pixel. Returns, for each hole pixel (row-major order, restricted to
     ``where``): its flat index, the interpolated value and its weight (1 / gap², gap in px;
     a run that touches the border extends its one valid neighbour as a gap of twice the distance).
+
+    With ``cut`` (H, W), the strength of the image edge between each pixel and its next one
+    along the line (> 0: a significant edge), a run bounded on both sides that holds a
+    significant edge is split at its strongest one: each part extends its own end's value, with
+    the weight of a one-sided extension (a hole across an occluding edge is filled from the side
+    the image puts each pixel on, not bridged by a ramp).
     """
     height, width = valid.shape
     padded = np.ones((height, width + 2), dtype=bool)  # valid sentinels: runs never wrap rows
@@ -64,6 +77,9 @@ def _scanline(
     run = np.repeat(np.arange(starts.size, dtype=np.int32), lengths)
     offset = np.arange(run.size, dtype=np.int64) - np.repeat(np.cumsum(lengths) - lengths, lengths)
     flat = base[run] + offset
+    split = None
+    if cut is not None and both.any():
+        split = _split_points(cut.ravel(), base, lengths, both)
     if where is not None:
         keep = where.ravel()[flat]
         run, offset, flat = run[keep], offset[keep], flat[keep]
@@ -72,10 +88,74 @@ def _scanline(
     weight = np.float32(1.0) / np.square(
         coef_p.astype(np.float32)[run] + coef_q.astype(np.float32)[run] * dist
     )
+    if split is not None:
+        at = split[run]  # the boundary after which the run's far part begins; -1: not split
+        cut_run = at >= 0
+        low = cut_run & (offset < at)
+        high = cut_run & ~low
+        out[low] = z_lo[run[low]]
+        out[high] = z_hi[run[high]]
+        weight[low] = np.float32(0.25) / np.square(dist[low])
+        far = (lengths[run[high]] + 1).astype(np.float32) - dist[high]
+        weight[high] = np.float32(0.25) / np.square(far)
     return flat, out, weight
 
 
-def fill_holes(depth: np.ndarray, *, where: np.ndarray | None = None) -> np.ndarray:
+def _split_points(
+    cut: np.ndarray, base: np.ndarray, lengths: np.ndarray, both: np.ndarray
+) -> np.ndarray:
+    """Per run, the offset of its strongest significant edge (-1 where it has none).
+
+    A run of ``n`` hole pixels starting at flat index ``base`` has ``n + 1`` boundaries, from
+    the one after its low end (``base - 1``) to the one before its high end (``base + n - 1``);
+    boundary ``s`` puts the run's pixels ``0 .. s - 1`` with the low end and the rest with the
+    high end. Only runs bounded on both sides (``both``) are considered.
+    """
+    split = np.full(base.size, -1, dtype=np.int64)
+    ids = np.flatnonzero(both)
+    counts = lengths[ids] + 1
+    first = np.cumsum(counts) - counts
+    seg = np.repeat(np.arange(ids.size), counts)
+    local = np.arange(seg.size, dtype=np.int64) - first[seg]
+    strength = cut[(base[ids] - 1)[seg] + local]
+    best = np.maximum.reduceat(strength, first)
+    candidate = np.where(strength == best[seg], local, np.iinfo(np.int64).max)
+    at = np.minimum.reduceat(candidate, first)
+    split[ids] = np.where(best > 0, at, -1)
+    return split
+
+
+def edge_strength(
+    guide: np.ndarray, *, sigmas: float = EDGE_SIGMAS
+) -> tuple[np.ndarray, np.ndarray]:
+    """The significant image edges between neighbouring pixels, along rows and along columns.
+
+    ``|I(x+1) - I(x)|`` of the guide image (lightly smoothed, 3×3 Gaussian), in units of the
+    image's own noise: the robust standard deviation of those differences over the whole image
+    (``1.4826 · median``, most pixel pairs being noise, not edges), minus ``sigmas``. A value
+    > 0 is an edge more than ``sigmas`` noise deviations strong.
+
+    Returns
+    -------
+    (ndarray, ndarray), each shape (H, W), float32
+        Along rows (entry ``[y, x]``: between ``x`` and ``x + 1``; last column 0) and along
+        columns (entry ``[y, x]``: between ``y`` and ``y + 1``; last row 0).
+    """
+    image: np.ndarray = cv2.GaussianBlur(np.asarray(guide, dtype=np.float32), (3, 3), 0)
+    rows: np.ndarray = np.zeros(image.shape, dtype=np.float32)
+    cols: np.ndarray = np.zeros(image.shape, dtype=np.float32)
+    np.abs(np.diff(image, axis=1), out=rows[:, :-1])
+    np.abs(np.diff(image, axis=0), out=cols[:-1])
+    noise = 1.4826 * float(np.median(np.concatenate([rows[:, :-1].ravel(), cols[:-1].ravel()])))
+    noise = max(noise, 1e-12 * max(1.0, float(np.abs(image).max())))
+    rows = rows / np.float32(noise) - np.float32(sigmas)
+    cols = cols / np.float32(noise) - np.float32(sigmas)
+    return rows, cols
+
+
+def fill_holes(
+    depth: np.ndarray, *, where: np.ndarray | None = None, guide: np.ndarray | None = None
+) -> np.ndarray:
     """Fill the NaN pixels of a sparse depth map by scan-line linear interpolation (eq. 8 Interp).
 
     Parameters
@@ -85,6 +165,10 @@ def fill_holes(depth: np.ndarray, *, where: np.ndarray | None = None) -> np.ndar
     where : ndarray, shape (H, W), bool, optional
         Evaluate the interpolation only at these pixels; elsewhere the hole stays NaN. Valid
         pixels always keep their value. Default: every pixel.
+    guide : ndarray, shape (H, W), optional
+        An image of the same view (the rectified left image). A hole run bounded on both sides
+        that holds a significant image edge (:func:`edge_strength`) is split there, each part
+        taking its own end's value, instead of being bridged linearly. Default None.
 
     Returns
     -------
@@ -113,7 +197,13 @@ def fill_holes(depth: np.ndarray, *, where: np.ndarray | None = None) -> np.ndar
     if where is not None and not (where & ~valid).any():
         return depth.copy()
     values = depth.astype(np.float32, copy=False)
-    flat, z_row, w_row = _scanline(values, valid, where)
+    cut_rows = cut_cols = None
+    if guide is not None:
+        guide = np.asarray(guide)
+        if guide.shape != depth.shape:
+            raise FrameError(f"guide has shape {guide.shape}, expected {depth.shape} like depth")
+        cut_rows, cut_cols = edge_strength(guide)
+    flat, z_row, w_row = _scanline(values, valid, where, cut_rows)
     out = depth.copy()
     if flat.size == 0:
         return out
@@ -123,6 +213,7 @@ def fill_holes(depth: np.ndarray, *, where: np.ndarray | None = None) -> np.ndar
         np.ascontiguousarray(values.T),
         np.ascontiguousarray(valid.T),
         None if where is None else np.ascontiguousarray(where.T),
+        None if cut_cols is None else np.ascontiguousarray(cut_cols.T),
     )
     col, row = np.divmod(flat_t, height)
     num = np.zeros(depth.size, dtype=np.float32)

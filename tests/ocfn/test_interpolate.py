@@ -78,3 +78,44 @@ def test_bad_input_is_refused():
         fill_holes(np.full((2, 2), np.nan, dtype=np.float32))
     with pytest.raises(FrameError, match="where has shape"):
         fill_holes(np.zeros((2, 2), dtype=np.float32), where=np.ones((3, 3), bool))
+
+
+def _step_scene(rng: np.random.Generator):
+    """A near card (250 mm, x >= 40) before a far one (260 mm), and the image of it: two flat
+    faces of different brightness with the sensor's noise; stereo holes on both sides of the edge
+    (the far side's occluded strip and the near side's textureless face)."""
+    h, w, edge = 30, 80, 40
+    truth = np.where(np.arange(w)[None, :] >= edge, 250.0, 260.0).repeat(h, 0).astype(np.float32)
+    image = np.where(truth < 255.0, 180.0, 120.0) + rng.normal(0.0, 2.0, truth.shape)
+    stereo = truth + rng.normal(0.0, 0.05, truth.shape).astype(np.float32)
+    stereo[:, 10:65] = np.nan  # 30 px hole on the far card, 25 px on the near one
+    return truth, image.astype(np.float32), stereo, edge
+
+
+def test_a_hole_across_a_step_is_filled_from_the_side_the_image_puts_each_pixel_on():
+    rng = np.random.default_rng(11)
+    truth, image, stereo, edge = _step_scene(rng)
+    guided = fill_holes(stereo, guide=image)
+    # every filled pixel within 3 px of the edge at most may read the other surface
+    wrong = np.abs(guided - truth) > 1.0
+    cols = np.nonzero(wrong.any(axis=0))[0]
+    assert cols.size == 0 or np.abs(cols - edge).max() <= 3
+    np.testing.assert_allclose(guided[:, 12:edge - 3], 260.0, atol=0.3)
+    np.testing.assert_allclose(guided[:, edge + 3:63], 250.0, atol=0.3)
+    valid = np.isfinite(stereo)
+    np.testing.assert_array_equal(guided[valid], stereo[valid])
+    plain = fill_holes(stereo)  # the scan-line ramp fattens both sides by far more
+    ramp = np.nonzero((np.abs(plain - truth) > 1.0).any(axis=0))[0]
+    assert np.abs(ramp - edge).max() > 10
+
+
+def test_a_guide_without_edges_leaves_the_linear_interpolation():
+    rng = np.random.default_rng(12)
+    h, w = 20, 50
+    plane = np.linspace(200.0, 210.0, w, dtype=np.float32)[None, :].repeat(h, 0)
+    sparse = plane.copy()
+    sparse[:, 5:45] = np.nan
+    flat_image = (100.0 + rng.normal(0.0, 2.0, plane.shape)).astype(np.float32)
+    np.testing.assert_allclose(fill_holes(sparse, guide=flat_image), fill_holes(sparse),
+                               atol=1e-4)
+    np.testing.assert_allclose(fill_holes(sparse, guide=flat_image), plane, atol=1e-3)
