@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 __all__ = ["ON_REJECT", "RefineParams"]
@@ -81,6 +82,17 @@ class RefineParams:
     plane_spread: float = 0.25
     robust: bool = True
     on_reject: str = "nan"
+
+    @property
+    def reach_px(self) -> int:
+        """How far from a depth edge the other surface can still pull a refined disparity, px.
+
+        The support of one refined pixel: half the high-pass box (its local mean), half the
+        window and three pre-blur sigmas. A pixel nearer than this to an occluding outline
+        is matched on views that mix the two surfaces (``docs/stereo.md``); measurements that
+        must not see that mix trim it (the card recipe's ``edge_margin_px``).
+        """
+        return self.highpass // 2 + self.window // 2 + math.ceil(3 * self.sigma)
 
     def __post_init__(self) -> None:
         if self.iterations < 1:

@@ -73,9 +73,11 @@ def test_card_regions_use_the_margin_and_never_empty_a_card(rng):
     assert regions["A"].sum() == H * (W - EDGE + FAT)
 
 
-def test_card_recipe_trimmed_by_the_outline_band_within_a_tenth_of_a_percent():
-    """The bundled card recipe, full size, its cards trimmed by the outline's stereo band (15 px,
-    the recipe itself trims nothing): every card within 0.1 % of its true depth."""
+def test_card_recipe_within_a_tenth_of_a_percent_on_stereo_and_fused():
+    """The bundled card recipe, full size: its margin is the stereo's reach from the method
+    (``RefineParams.reach_px``, not the truth), and with it every card of one frame is within
+    0.1 % of its true depth on the stereo (0.15 % on the fused map, whose filled holes add
+    noise; the recipe's three frames give at most 0.06 %); without it occluded cards are not."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -88,25 +90,26 @@ def test_card_recipe_trimmed_by_the_outline_band_within_a_tenth_of_a_percent():
 
     recipe = load_recipe(Path(__file__).resolve().parents[2] / "recipes" / "card-depth.toml")
     spec = recipe.protocol
-    margin = 15.0  # the outline's band: its matching window straddles two cards
+    assert spec.edge_margin_px == recipe.options.refinement.reach_px == 14
     with open_rig(recipe) as (_, camera, calibration):
         capture = seeded_capture(camera, frame_seed(recipe.camera_seed(), 0, 0))
         result = run_pipeline(capture.frame, calibration, recipe.options)
     truth = capture.truth
 
-    def errors_pct(margin):
+    def errors_pct(margin, depth):
         regions = shot_regions(result.depth, replace(spec, edge_margin_px=margin), P1=result.P1)
-        rows = fit_regions([result.stereo_depth], regions, P1=result.P1, robust=spec.robust,
+        rows = fit_regions([depth], regions, P1=result.P1, robust=spec.robust,
                            trim_sigma=spec.trim_sigma, truth_depth=truth.depth_mm,
                            truth_labels=truth.labels, truth_names=dict(truth.label_names))
         return {r["label"]: 100.0 * (r["depth_mm"] - r["truth_depth_mm"]) / r["truth_depth_mm"]
                 for r in rows}
 
-    trimmed = errors_pct(margin)
-    assert set(trimmed) == {"8", "9", "10", "J", "Q", "K"}
-    assert max(abs(e) for e in trimmed.values()) < 0.1, trimmed
-    untrimmed = errors_pct(0.0)  # the outlines' stereo in the masks: occluded cards worse
-    assert max(abs(e) for e in untrimmed.values()) > 0.1, untrimmed
+    for depth, limit in ((result.measured_stereo_depth(), 0.1), (result.depth, 0.15)):
+        trimmed = errors_pct(spec.edge_margin_px, depth)
+        assert set(trimmed) == {"8", "9", "10", "J", "Q", "K"}
+        assert max(abs(e) for e in trimmed.values()) < limit, trimmed
+    untrimmed = errors_pct(0.0, result.measured_stereo_depth())  # the outlines' stereo in
+    assert max(abs(e) for e in untrimmed.values()) > 0.1, untrimmed  # the masks: worse
 
 
 def test_recipe_edge_margin_is_validated():
