@@ -369,3 +369,22 @@ def test_recipes_vary_a_scene_without_copying_it():
 def test_bad_variations_are_rejected(vary, match):
     with pytest.raises(CameraError, match=match):
         load_scene("inclined-sheet", vary=vary)
+
+
+def test_natural_print_has_equal_power_per_octave():
+    # amplitude falling as 1/f: the variance in each octave band of spatial frequency is about
+    # the same (a chessboard puts it in a few harmonics, "noise" in two scales)
+    from inspection.cameras.virtual import textures
+
+    img = textures.natural((12.0, 12.0), texel_mm=0.02, rng=np.random.default_rng(4),
+                           finest_mm=0.1, octaves=5)
+    assert img.shape == (600, 600) and img.dtype == np.float32
+    assert abs(float(img.mean()) - 0.5) < 0.02 and 0.12 < float(img.std()) < 0.18
+    power = np.abs(np.fft.fft2(img - img.mean())) ** 2
+    f = np.hypot(*np.meshgrid(np.fft.fftfreq(600), np.fft.fftfreq(600), indexing="ij")) / 0.02
+    # bands between the coarsest and the finest scale (cycles/mm), one octave each
+    bands = [float(power[(f >= lo) & (f < 2 * lo)].sum()) for lo in (0.25, 0.5, 1.0, 2.0)]
+    assert max(bands) / min(bands) < 3.0, bands
+    scene = load_scene("resolution-target", vary={"panel.texture": {
+        "kind": "natural", "texel_mm": 0.05}})
+    assert scene.objects[0].texture["kind"] == "natural"

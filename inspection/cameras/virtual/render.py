@@ -98,6 +98,8 @@ def build_texture(spec: ObjectSpec, rng: np.random.Generator
             img = textures.paper(size, texel_mm=texel, rng=rng, **tex)
         elif kind == "noise":
             img = textures.noise(size, texel_mm=texel, rng=rng, **tex)
+        elif kind == "natural":
+            img = textures.natural(size, texel_mm=texel, rng=rng, **tex)
         elif kind == "card":
             img = textures.playing_card(str(tex.pop("rank")), size_mm=size, texel_mm=texel,
                                         rng=rng)

@@ -22,7 +22,8 @@ A scene file (``inspection/scenes/<name>.toml``, or any path) holds::
     center_mm = [...]
     rotation_deg = [...]
 
-Texture kinds: ``paper`` (albedo, grain), ``noise`` (albedo, contrast, scale_mm), ``chessboard``
+Texture kinds: ``paper`` (albedo, grain), ``noise`` (albedo, contrast, scale_mm), ``natural``
+(albedo, contrast, finest_mm, octaves: a 1/f print with natural images' statistics), ``chessboard``
 (cols, rows, square_mm, margin_mm, speckle, speckle_mm), ``charuco`` (cols, rows, square_mm,
 marker_mm, margin_mm, dictionary), ``card`` (rank), ``text`` (text).
 Every kind takes ``texel_mm`` (sampling on the surface).
@@ -54,7 +55,7 @@ _SHAPES = ("rectangle", "ellipsoid")
 _OBJECT_KEYS = ("name", "label", "shape", "center_mm", "size_mm", "radii_mm", "rotation_deg",
                 "texture", "stage")
 _TOP_KEYS = ("name", "description", "seed", "lighting", "objects", "poses")
-_TEXTURES = ("paper", "noise", "chessboard", "charuco", "card", "text")
+_TEXTURES = ("paper", "noise", "natural", "chessboard", "charuco", "card", "text")
 
 
 @dataclass(frozen=True)

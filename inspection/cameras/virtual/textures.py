@@ -84,6 +84,27 @@ def noise(size_mm: tuple[float, float], *, texel_mm: float, rng: np.random.Gener
     return np.clip(img, 0.0, 1.0).astype(np.float32)
 
 
+def natural(size_mm: tuple[float, float], *, texel_mm: float, rng: np.random.Generator,
+            albedo: float = 0.5, contrast: float = 0.3, finest_mm: float = 0.1,
+            octaves: int = 7) -> np.ndarray:
+    """A print with the statistics of natural images: amplitude falling as 1/frequency.
+
+    Not a photograph: a sum of ``octaves`` random fields of equal RMS whose correlation lengths
+    double from ``finest_mm`` (equal power in every octave is an amplitude spectrum falling as
+    1/f, the scale invariance of natural scenes), then ``albedo · (1 + contrast · field)``
+    with the field at unit RMS. Unlike a chessboard it has no dominant period, and unlike
+    ``noise`` no dominant scale.
+    """
+    rows, cols = _canvas(size_mm, texel_mm)
+    field_ = np.zeros((rows, cols), np.float32)
+    for k in range(octaves):
+        scale = finest_mm * 2.0 ** k
+        field_ += _grain((rows, cols), correlation_texels=scale / texel_mm, rng=rng)
+    field_ -= field_.mean()
+    field_ /= max(float(field_.std()), 1e-6)
+    return np.clip(albedo * (1.0 + contrast * field_), 0.0, 1.0).astype(np.float32)
+
+
 def chessboard(*, cols: int, rows: int, square_mm: float, margin_mm: float, texel_mm: float,
                rng: np.random.Generator, dark: float = 0.06, light: float = 0.85,
                speckle: float = 0.0, speckle_mm: float = 0.2,
