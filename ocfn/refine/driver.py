@@ -33,6 +33,7 @@ _TUKEY_FLOOR = 0.25  # least Tukey constant, as a fraction of the pre-filtered v
 _OCCLUDED = 0.25  # least mean Tukey weight of a 3x3 neighbourhood that matches something
 _COMPACT = True  # the affine model's plane only where it is used (False: on every pixel)
 _DERIV = np.array([[-0.5, 0, 0.5]], np.float32)  # (c[n+1] - c[n-1]) / 2
+_MAX_SLOPE = 0.8  # the largest |∂d/∂x| the symmetric gradient's stretch follows, px/px
 _DEFAULTS = RefineParams()
 
 
@@ -72,6 +73,10 @@ class _Refinement:
         self.ok = np.empty((h, w), bool)
         self.slope_x = np.zeros((h, w), np.float32) if self.affine else None
         self.slope_y = np.zeros((h, w), np.float32) if self.affine else None
+        # 1 / (1 - ∂d/∂x) on the pixels fitted with a plane (1 elsewhere): the left view's
+        # gradient in the right view's pixels, for the symmetric gradient on a slant
+        self.stretch = np.ones((h, w), np.float32) if self.affine else None
+        self.stretched = [False] * len(self.strips)  # per strip: a stretch differs from 1
         self.resid = np.zeros((h, w), np.float32)
         self.weight = np.ones((h, w), np.float32)
         self.scale = 0.0
@@ -163,9 +168,14 @@ class _Refinement:
         ins &= self.active[r0:r1]
         value, g2 = bspline.evaluate(self.coeffs, n, f, self.ys[r0:r1],
                                      out=[scratch(f"t-a{j}", shape) for j in range(5)])
-        # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' + R'(x - d) = 2g
+        # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' / (1 - ∂d/∂x) + R'(x - d) = 2g:
+        # on a slant along x the right view is foreshortened, R'(x - d) = L'(x) / (1 - ∂d/∂x)
+        # at the match, and the plain mean L' + R' would under-estimate the Jacobian R'
         np.subtract(self.L[r0:r1], value, out=value)
-        g2 += self.grad_l[r0:r1]
+        if self.stretch is not None and self.stretched[index]:
+            g2 += np.multiply(self.grad_l[r0:r1], self.stretch[r0:r1], out=scratch("t-s", shape))
+        else:
+            g2 += self.grad_l[r0:r1]
         g2 *= ins
         np.abs(value, out=self.resid[r0:r1])
         # target weight g^2 and weight x target g^2 (d - mean) - g r, times 4
@@ -202,18 +212,20 @@ class _Refinement:
             return 0.0
         a0, a1, o0, o1 = span = self.span(index)
         half = max(self.half, 1)
-        if self.affine and last and self.needed is not None and _COMPACT:
+        if self.affine and self.needed is not None and _COMPACT:
             assert self.slope_x is not None and self.slope_y is not None
             assert self.planar is not None
+            # the shifted windows' slopes are read after the last pass only
+            needed = self.needed if last else self.planar
             step, has = compact_plane(self.moments, self.gg[a0:a1], self.num[a0:a1], span,
-                                      self.half, self.needed[r0:r1], self.inside[r0:r1],
+                                      self.half, needed[r0:r1], self.inside[r0:r1],
                                       self.planar[r0:r1], self.slope_x[r0:r1],
                                       self.slope_y[r0:r1])
-        elif self.affine and last:  # the first passes fit a constant: as good a start
+        elif self.affine:  # every pass: a constant fit on a slant is off by slope × centroid
             assert self.slope_x is not None and self.slope_y is not None
             wm = [x[o0:o1] for x in self.moments.weights(self.gg[a0:a1])]
             bm = [x[o0:o1] for x in self.moments.rhs(self.num[a0:a1])]
-            step, p1, p2, has = solve_plane(wm, bm, last)
+            step, p1, p2, has = solve_plane(wm, bm, True)
             if self.planar is not None:  # the constant fit (bm[0], normalised) where it fits
                 np.copyto(step, bm[0], where=~self.planar[r0:r1])
             assert p1 is not None and p2 is not None
@@ -226,6 +238,20 @@ class _Refinement:
             step /= np.where(has, den, 1)
         o = self.ok[r0:r1]
         np.logical_and(has, self.inside[r0:r1], out=o)
+        if self.stretch is not None and self.planar is not None and self.slope_x is not None:
+            # the next pass's 1 / (1 - ∂d/∂x) where this one fitted a plane (a slope above
+            # _MAX_SLOPE is no match: the surface would hide itself from the right view)
+            fitted = np.logical_and(o, self.planar[r0:r1], out=scratch("u-fit", o.shape, bool))
+            stretch = self.stretch[r0:r1]
+            if fitted.any():
+                np.clip(self.slope_x[r0:r1], -_MAX_SLOPE, _MAX_SLOPE, out=stretch)
+                np.subtract(1, stretch, out=stretch)
+                np.divide(1, stretch, out=stretch)
+                np.copyto(stretch, 1, where=~fitted)
+                self.stretched[index] = True
+            elif self.stretched[index]:
+                stretch[...] = 1
+                self.stretched[index] = False
         step += self.mean
         step -= self.d[r0:r1]
         step *= o
