@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ocfn.rectify import StereoGeometry  # noqa: E402
 from ocfn.refine import RefineParams, refine_disparity  # noqa: E402
+from ocfn.refine.slant_start import refine_with_slant_start  # noqa: E402
 from ocfn.stereo import DisparityRange, compute_disparity, disparity_range  # noqa: E402
 
 # The reference rig (ARCHITECTURE §2): f ~ 10.4 mm image distance / 2.4 µm pixels, B = 4 mm.
@@ -105,42 +106,60 @@ def render_slanted(h: int, w: int, disparity: float, slope: float, axis: str, *,
 
 
 def slanted_table(size: int, seeds: int, noise: float, params: RefineParams) -> None:
-    """Per slope and axis: the largest |mean error| over the fractions and the density."""
+    """Per slope and axis: the largest |mean error| over the fractions and the density, from
+    SGBM's start and with the stretched start of :mod:`ocfn.refine.slant_start`."""
     n = min(size, 320)
     fracs = np.round(np.arange(0.0, 1.0, 0.1), 1)
     print(f"\nslanted planes, {n}x{n} px views, read noise {noise:.2f} % of full scale "
-          "(bias: largest |mean error| over the fractions 0.0-0.9; density: refined share of "
-          "the interior where SGBM can answer)")
-    print("slope px/px  axis   SGBM max|bias|  refined max|bias|  refined RMS  density %")
+          "(bias: largest |mean error| over the fractions 0.0-0.9, and the mean over them ± its "
+          "standard error; density: refined share of the interior where SGBM can answer)")
+    print("                         ----- refined from SGBM's start ------   "
+          "---- with the stretched start (k = 2) ----")
+    print("slope px/px  axis  SGBM max|bias|  max|bias|  mean ± s.e.           RMS  density %"
+          "   max|bias|  mean ± s.e.           RMS  density %")
     for slope in (0.1, 0.3, 0.5):
         for axis in ("x", "y"):
-            raw_b, ref_b, dens, rms = [], [], [], []
+            raw_b: list[float] = []
+            runs: dict[str, dict[str, list[float]]] = {
+                key: {"bias": [], "dens": [], "rms": []} for key in ("sgbm", "slant")}
             for frac in fracs:
-                raw_e, ref_e = [], []
+                raw_e: list[float] = []
+                errs: dict[str, list[float]] = {"sgbm": [], "slant": []}
                 for seed in range(seeds):
                     left, right, truth = render_slanted(
                         n, n, 82.0 + frac, slope, axis, noise_pct=noise,
                         seed=1000 * seed + int(frac * 10) + 7)
                     lo = int(np.floor(truth.min())) - 4
                     num = 16 * int(np.ceil((truth.max() + 4 - lo + 1) / 16))
-                    sgbm = compute_disparity(left, right, DisparityRange(lo, num))
-                    refined = refine_disparity(left, right, sgbm, params)
+                    search = DisparityRange(lo, num)
+                    sgbm = compute_disparity(left, right, search)
+                    answers = {"sgbm": refine_disparity(left, right, sgbm, params),
+                               "slant": refine_with_slant_start(left, right, sgbm, search, params)}
                     # the interior whose match lies in the right view, right of the columns
                     # where SGBM's search leaves the image (x < lo + num)
                     xs = np.arange(n)[None, :]
                     core = (xs - truth >= 12) & (xs >= lo + num) & (xs < n - 24)
                     core[:24] = core[-24:] = False
                     core[:, :24] = False
-                    err = (refined - truth)[core]
-                    raw_e.append(np.nanmean((sgbm - truth)[core]))
-                    ref_e.append(np.nanmean(err))
-                    dens.append(np.isfinite(err).mean())
-                    rms.append(np.sqrt(np.nanmean(err ** 2)))
-                raw_b.append(np.mean(raw_e))
-                ref_b.append(np.mean(ref_e))
-            print(f"{slope:11.1f}  {axis:>4s}   {np.max(np.abs(raw_b)):14.4f}  "
-                  f"{np.max(np.abs(ref_b)):17.5f}  {np.mean(rms):11.4f}  "
-                  f"{100 * np.mean(dens):9.1f}", flush=True)
+                    raw_e.append(float(np.nanmean((sgbm - truth)[core])))
+                    for key, refined in answers.items():
+                        err = (refined - truth)[core]
+                        errs[key].append(float(np.nanmean(err)) if np.isfinite(err).any()
+                                         else np.nan)
+                        runs[key]["dens"].append(float(np.isfinite(err).mean()))
+                        runs[key]["rms"].append(float(np.sqrt(np.nanmean(err ** 2)))
+                                                if np.isfinite(err).any() else np.nan)
+                raw_b.append(float(np.mean(raw_e)))
+                for key in errs:
+                    runs[key]["bias"].append(float(np.mean(errs[key])))
+            line = f"{slope:11.1f}  {axis:>4s}  {np.max(np.abs(raw_b)):14.4f}"
+            for key in ("sgbm", "slant"):
+                bias = np.asarray(runs[key]["bias"])
+                se = np.std(bias, ddof=1) / np.sqrt(bias.size)
+                line += (f"  {np.max(np.abs(bias)):9.5f}  {np.mean(bias):+9.5f} ± {se:7.5f}"
+                         f"  {np.nanmean(runs[key]['rms']):8.4f}"
+                         f"  {100 * np.mean(runs[key]['dens']):9.1f}")
+            print(line, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
