@@ -13,9 +13,13 @@ Then planes slanted by 0.1, 0.3 and 0.5 px/px along x and along y (disparity
 the right view samples the same band-limited texture at the left positions that map onto its
 pixels, ``x_left = (x_right + d(x_left))``, by evaluating the texture's Fourier series there (a
 matrix product per view, no interpolation). For these the table gives, per slope, the largest
-|mean error| over the fractions and the density (share of interior pixels with a refined
-disparity) at the middle read-noise level. On a slant every fraction occurs across the plane,
-so the fraction only moves the pattern.
+|mean error| over the fractions, their mean with its standard error (the spread of the
+per-fraction means / sqrt(10): on a slant every fraction occurs across the plane, so the
+fraction only moves the pattern and the per-fraction means differ by noise), the per-pixel RMS
+and the density (share of interior pixels with a refined disparity) at the middle read-noise
+level; once refined from SGBM's start, once with :func:`ocfn.refine.slant_start.
+refine_with_slant_start` (SGBM on a right view stretched by 2 along x as a second start: at
+0.5 px/px along x SGBM's own start fails).
 
 Run: ``.venv/bin/python benchmarks/subpixel_bias.py [--size 1200] [--seeds 2] [--no-slanted]``
 """

@@ -20,11 +20,16 @@ v}``: separable filters, ``cv2.sepFilter2D``). The pixel's new disparity is the 
 centre, ``p0``; ``p1``, ``p2`` are the local gradients ``∂d/∂x``, ``∂d/∂y``. This is the
 inverse-compositional Gauss-Newton of digital image correlation with affine subset shape
 functions, in its dense form: a slanted or gently curved surface is refined, not rejected. The
-plane gives the centre value only where the window's start disparities spread about their mean
-by more than ``plane_spread`` (elsewhere the constant fit does: on a fronto-parallel textured
-plane the two extra unknowns only add texture-correlated error); ``model="constant"`` is the
-zero-order window of earlier versions everywhere. A window whose texture cannot fix a slope (all in
-one row or column: a near-singular system) falls back to the constant fit.
+plane gives the centre value, in every Gauss-Newton pass, where the window's start disparities
+spread about their mean by more than ``plane_spread`` (elsewhere the constant fit does: on a
+fronto-parallel textured plane the two extra unknowns only add texture-correlated error; on a
+slant the constant fit is off by the slope times the weights' centroid); ``model="constant"``
+is the zero-order window of earlier versions everywhere. On a slant along x the right view is
+foreshortened (``R'(x - d) = L'(x) / (1 - ∂d/∂x)`` at the match): where the plane is fitted,
+the next pass's symmetric gradient takes the left view's gradient times ``1 / (1 - ∂d/∂x)``.
+Beyond ~0.4 px/px along x SGBM itself no longer matches; :mod:`~ocfn.refine.slant_start` gives
+a start there (SGBM on a right view stretched along x). A window whose texture cannot fix a
+slope (all in one row or column: a near-singular system) falls back to the constant fit.
 
 Three choices keep it unbiased, each measured in ``benchmarks/subpixel_bias.py``:
 
@@ -55,7 +60,8 @@ surfaces. It is rejected, and a pixel given a shifted window's plane must match 
 The package, by concept: :mod:`~ocfn.refine.params` (the settings),
 :mod:`~ocfn.refine.prefilter` (the views' pre-filter), :mod:`~ocfn.refine.moments` (window
 moments and the plane solve), :mod:`~ocfn.refine.edges` (the start's spread and the shifted
-windows) and :mod:`~ocfn.refine.driver` (:func:`refine_disparity`, one run's state and steps);
+windows), :mod:`~ocfn.refine.driver` (:func:`refine_disparity`, one run's state and steps) and
+:mod:`~ocfn.refine.slant_start` (a start for steep slants along x);
 the spline is :mod:`ocfn.bspline`, the strip pool :mod:`ocfn.pool`.
 """
 

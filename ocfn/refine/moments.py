@@ -143,7 +143,7 @@ def compact_plane(moments: WindowMoments, gg: np.ndarray, num: np.ndarray,
                   span: tuple[int, int, int, int], half: int, needed: np.ndarray,
                   inside: np.ndarray, planar: np.ndarray, slope_x: np.ndarray,
                   slope_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The last pass of ``model="affine"`` on one strip: the plane only where it is used.
+    """A pass of ``model="affine"`` on one strip: the plane only where it is used.
 
     The window's constant fit ``S1(wb) / S1(w)`` on the whole strip, and the plane (its centre
     value where ``planar``, its slopes for the shifted windows) only on the pixels of ``needed``

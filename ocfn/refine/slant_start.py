@@ -16,8 +16,9 @@ by ``k``).
 :func:`refine_with_slant_start` refines from SGBM's own start and from this one and keeps, per
 pixel, the refined answer whose window matches best (least mean squared residual of the
 pre-filtered views over the refinement's window) where the two differ by more than
-``max_change``: on a surface SGBM matches, both starts give the same answer (SGBM's is kept) or
-the stretched one none; where SGBM's start failed, the stretched one's.
+``max_change``, and the stretched start's where SGBM's start gave none: on a surface SGBM
+matches, both starts give the same answer (SGBM's is kept) or the stretched one none; where
+SGBM's start failed, the stretched one's.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import math
 import cv2
 import numpy as np
 
+from ocfn.image import grey
 from ocfn.refine.driver import refine_disparity
 from ocfn.refine.params import RefineParams
 from ocfn.refine.prefilter import prefilter
@@ -104,36 +106,42 @@ def stretched_start(left: np.ndarray, right: np.ndarray, search: DisparityRange,
 
 def match_cost(left: np.ndarray, right: np.ndarray, disparity: np.ndarray, window: int
                ) -> np.ndarray:
-    """Mean squared residual ``(L(x) - R(x - d))²`` over a ``window`` (pre-filtered views).
+    """The variance of the residual ``L(x) - R(x - d(x))`` over a ``window``, per pixel.
 
-    ``left``, ``right`` are float32 views pre-filtered by :func:`~ocfn.refine.prefilter`;
-    the right view is sampled with OpenCV's bicubic (this only ranks candidates). The mean is
-    over the window's pixels that have a disparity; infinite where the pixel itself has none.
+    ``left``, ``right`` are grey views (any numeric dtype; not pre-filtered: a pre-filter
+    applied to a foreshortened right view changes its texture, so a false match can fit those
+    views as well as the true one). The residual's window mean is removed (an offset between
+    the views does not count); the right view is sampled with OpenCV's bicubic (this only ranks
+    candidates). Over the window's pixels that have a disparity; infinite where the pixel itself
+    has none or fewer than half the window do (an isolated answer's own residual says little).
     """
     h, w = left.shape
     valid = np.isfinite(disparity)
     xs = np.arange(w, dtype=np.float32)[None, :] - np.where(valid, disparity, 0)
     ys = np.broadcast_to(np.arange(h, dtype=np.float32)[:, None], (h, w)).astype(np.float32)
-    warped = cv2.remap(right, xs.astype(np.float32), ys, cv2.INTER_CUBIC,
-                       borderMode=cv2.BORDER_REPLICATE)
-    sq = np.square(left - warped)
-    sq[~valid] = 0
-    total = cv2.boxFilter(sq, -1, (window, window), normalize=False,
+    warped = cv2.remap(np.asarray(right, np.float32), xs.astype(np.float32), ys,
+                       cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+    resid = np.asarray(left, np.float32) - warped
+    resid[~valid] = 0
+    size = (window, window)
+    count = cv2.boxFilter(valid.astype(np.float32), -1, size, normalize=False,
                           borderType=cv2.BORDER_REFLECT)
-    count = cv2.boxFilter(valid.astype(np.float32), -1, (window, window), normalize=False,
-                          borderType=cv2.BORDER_REFLECT)
+    s1 = cv2.boxFilter(resid, -1, size, normalize=False, borderType=cv2.BORDER_REFLECT)
+    s2 = cv2.boxFilter(resid * resid, -1, size, normalize=False, borderType=cv2.BORDER_REFLECT)
+    s2 -= s1 * s1 / np.maximum(count, 1)
     cost = np.full((h, w), np.inf, np.float32)
-    np.divide(total, count, out=cost, where=valid)
+    np.divide(s2, count, out=cost, where=valid & (count >= 0.5 * window * window))
     return cost
 
 
 def refine_with_slant_start(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                             search: DisparityRange, params: RefineParams = _REFINE, *,
                             stretch: float = 2.0, tile: int = 128,
-                            stereo: StereoParams = _STEREO) -> np.ndarray:
+                            stereo: StereoParams = _STEREO,
+                            views: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """:func:`~ocfn.refine.refine_disparity` from SGBM's start and from :func:`stretched_start`;
-    per pixel SGBM's answer, or the other one where the two differ by more than
-    ``params.max_change`` and the other's window matches better (:func:`match_cost`).
+    per pixel SGBM's answer, or the other one where SGBM's start has none or the two differ by
+    more than ``params.max_change`` and the other's window matches better (:func:`match_cost`).
 
     Parameters
     ----------
@@ -147,22 +155,33 @@ def refine_with_slant_start(left: np.ndarray, right: np.ndarray, disparity: np.n
     stretch, tile : float, int
         As :func:`stretched_start`.
     stereo : StereoParams
+        SGBM's settings for the stretched start.
+    views : (ndarray, ndarray), optional
+        ``left`` and ``right`` already :func:`~ocfn.refine.prefilter` ed with ``params``
+        (e.g. shared with :func:`ocfn.verify.distinct_matches`).
 
     Returns
     -------
     ndarray, shape (H, W), float32, px
         NaN where neither start was refined.
     """
-    L = prefilter(left, sigma=params.sigma, highpass=params.highpass, name="left view")
-    R = prefilter(right, sigma=params.sigma, highpass=params.highpass, name="right view")
+    if views is None:
+        views = (prefilter(left, sigma=params.sigma, highpass=params.highpass, name="left view"),
+                 prefilter(right, sigma=params.sigma, highpass=params.highpass,
+                           name="right view"))
+    L, R = views
     first = refine_disparity(L, R, disparity, params, prefiltered=True)
     start = stretched_start(left, right, search, stretch=stretch, tile=tile, params=stereo)
     if not np.isfinite(start).any():
         return first
     second = refine_disparity(L, R, start, params, prefiltered=True)
-    # the same minimum from both starts: SGBM's answer; another one: the better match
+    # the same minimum from both starts: SGBM's answer; another one: the better match; no
+    # answer from SGBM's start: the stretched start's
     with np.errstate(invalid="ignore"):
         other = ~(np.abs(second - first) <= params.max_change) & np.isfinite(second)
-    better = match_cost(L, R, second, params.window) < match_cost(L, R, first, params.window)
+    gl, gr = grey(left, name="left view"), grey(right, name="right view")
+    better = (match_cost(gl, gr, second, params.window)
+              < match_cost(gl, gr, first, params.window))
+    better |= np.isnan(first)
     better &= other
     return np.where(better, second, first).astype(np.float32)
