@@ -83,6 +83,7 @@ class _Refinement:
         self.signal = 0.0
         self.threshold = 0.0
         self.busy: list[bool] = []
+        self.sloped: list[bool] = []  # per strip: a refined window there needs a plane
         self.xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
         self.ys = bspline.row_coordinates(h, w)
 
@@ -117,6 +118,9 @@ class _Refinement:
             list(self.pool.map(lambda rows: plane_needed(planar, edge, self.half, rows, needed),
                                self.strips))
         self.busy = [bool(self.active[r0:r1].any()) for r0, r1 in self.strips]
+        self.sloped = ([bool((self.planar[r0:r1] & self.active[r0:r1]).any())
+                        for r0, r1 in self.strips]
+                       if self.affine and self.planar is not None else [True] * len(self.strips))
         self.signal = float(np.sqrt(np.mean(np.square(self.L[::3, ::3], dtype=np.float64))))
 
     def splines(self, index: int) -> None:
@@ -212,7 +216,10 @@ class _Refinement:
             return 0.0
         a0, a1, o0, o1 = span = self.span(index)
         half = max(self.half, 1)
-        if self.affine and self.needed is not None and _COMPACT:
+        # the plane on every pass where a window needs one; a strip without such a window
+        # fits a constant before the last pass (the cheaper box sums)
+        plane = self.affine and (last or self.sloped[index])
+        if plane and self.needed is not None and _COMPACT:
             assert self.slope_x is not None and self.slope_y is not None
             assert self.planar is not None
             # the shifted windows' slopes are read after the last pass only
@@ -221,7 +228,7 @@ class _Refinement:
                                       self.half, needed[r0:r1], self.inside[r0:r1],
                                       self.planar[r0:r1], self.slope_x[r0:r1],
                                       self.slope_y[r0:r1])
-        elif self.affine:  # every pass: a constant fit on a slant is off by slope × centroid
+        elif plane:  # a constant fit on a slant is off by the slope × the weights' centroid
             assert self.slope_x is not None and self.slope_y is not None
             wm = [x[o0:o1] for x in self.moments.weights(self.gg[a0:a1])]
             bm = [x[o0:o1] for x in self.moments.rhs(self.num[a0:a1])]
