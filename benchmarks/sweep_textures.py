@@ -38,7 +38,8 @@ _CHESS = ('{ kind = "chessboard", cols = 14, rows = 14, square_mm = 4.0, margin_
 PRINTS = {
     "chessboard-0.015": _CHESS % "0.015",
     "chessboard-0.03": _CHESS % "0.03",
-    "speckle": '{ kind = "noise", albedo = 0.5, contrast = 0.25, scale_mm = 1.0, texel_mm = 0.015 }',
+    "speckle": ('{ kind = "noise", albedo = 0.5, contrast = 0.25, scale_mm = 1.0, '
+                'texel_mm = 0.015 }'),
     "natural": ('{ kind = "natural", albedo = 0.5, contrast = 0.3, finest_mm = 0.1, octaves = 7, '
                 'texel_mm = 0.015 }'),
 }
