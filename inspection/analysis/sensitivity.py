@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from inspection.analysis.fitting import trimmed_plane_fit
+from ocfn.refine.params import RefineParams
 
 
 def on_centre_ray(truth_fit: Any, fit: Any, where: Any, P1: np.ndarray) -> float | None:
@@ -59,9 +60,10 @@ def trim_sensitivity(maps: list[np.ndarray], fits: list[Any], where: Any, P1: np
     return None
 
 
-#: how far (px) a region is eroded for its edge sensitivity: the stereo matching window's
-#: reach, within which an outline's pixels read between the two surfaces (edges.py: ~15 px)
-EDGE_ERODE_PX = 15
+#: how far (px) a region is eroded for its edge sensitivity: the stereo's reach from the
+#: method (:attr:`ocfn.refine.RefineParams.reach_px` with the defaults: 14 px), within which
+#: an outline's pixels are matched on views that mix the two surfaces
+EDGE_ERODE_PX = RefineParams().reach_px
 #: narrower bands tried, in turn, where the region has no inner part beyond the full reach
 EDGE_RADII_PX = (EDGE_ERODE_PX, 8, 4, 2)
 
