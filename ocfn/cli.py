@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import exitcodes
-from ocfn.defaults import DEFAULT_FUSION, FUSION_MODES
+from ocfn.defaults import DEFAULT_FUSION, DEFAULT_ON_REJECT, FUSION_MODES, ON_REJECT
 from ocfn.outdir import OUTPUT_FILES, check_output_folder, make_staging, publish
 
 __all__ = ["OUTPUT_FILES", "register", "run_depth"]
@@ -123,6 +123,12 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--no-refine", action="store_true", help="skip the sub-pixel disparity refinement"
     )
+    parser.add_argument(
+        "--on-reject", choices=ON_REJECT, default=DEFAULT_ON_REJECT,
+        help="what a matched pixel that the refinement cannot refine gets: nan (no disparity), "
+        "start (SGBM's value, except where it matches nothing: denser, less precise) or keep "
+        "(SGBM's value); summary.json's refined_fraction says how many were refined "
+        f"(default {DEFAULT_ON_REJECT})")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an --out folder that 'ocfn depth' wrote before (never a "
                         "folder holding other files or an input)")
@@ -195,6 +201,7 @@ def run_depth(args: argparse.Namespace) -> int:
     """Handler of ``ocfn depth``; returns the exit status."""
     from ocfn.errors import OcfnError
     from ocfn.pipeline import PipelineOptions
+    from ocfn.refine import RefineParams
 
     rectified = args.left is not None or args.right is not None
     if rectified and (args.left is None or args.right is None):
@@ -211,6 +218,7 @@ def run_depth(args: argparse.Namespace) -> int:
             depth_range_mm=args.depth_range,
             min_region_px=args.min_region_px,
             refine=not args.no_refine,
+            refinement=RefineParams(on_reject=args.on_reject),
             bit_depth=args.bit_depth,
         )
     except ValueError as exc:

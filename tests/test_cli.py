@@ -111,6 +111,7 @@ def test_parser_defaults_are_the_ones_the_code_applies() -> None:
     assert calibrate.max_rms_px == inspect.signature(rms_warning).parameters["max_rms_px"].default
     depth = parser.parse_args(["depth", "f.png", "--calib", "c.json", "--out", "o"])
     assert depth.fusion == PipelineOptions().fusion
+    assert depth.on_reject == PipelineOptions().refinement.on_reject
     depth_action = next(a for a in parser._subparsers._group_actions[0].choices["depth"]._actions
                         if a.dest == "fusion")
     assert tuple(depth_action.choices) == FUSION_MODES

@@ -5,10 +5,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["ON_REJECT", "RefineParams"]
+from ocfn.defaults import DEFAULT_ON_REJECT, ON_REJECT
 
-#: what a valid pixel that is not refined gets (:attr:`RefineParams.on_reject`)
-ON_REJECT = ("start", "keep", "nan")
+__all__ = ["ON_REJECT", "RefineParams"]
 
 
 @dataclass(frozen=True)
@@ -81,7 +80,7 @@ class RefineParams:
     model: str = "affine"
     plane_spread: float = 0.25
     robust: bool = True
-    on_reject: str = "nan"
+    on_reject: str = DEFAULT_ON_REJECT
 
     @property
     def reach_px(self) -> int:

@@ -146,3 +146,21 @@ def test_usage_errors(files, tmp_path, capsys):
     assert "go together" in capsys.readouterr().err
     assert _run(frame, "--calib", tmp_path / "none.json", "--out", tmp_path / "w") == 2
 
+
+
+def test_on_reject_start_answers_more_and_says_how_many_are_refined(files, tmp_path):
+    folder, _ = files
+    common = ("--left", folder / "left.png", "--right", folder / "right.png",
+              "--calib", folder / "calibration.json", "--depth-range", "220,320", "--mono", "none")
+    summaries = {}
+    for mode in ("nan", "start"):
+        out = tmp_path / mode
+        assert _run(*common, "--out", out, "--on-reject", mode) == 0
+        summaries[mode] = json.loads((out / "summary.json").read_text())
+    nan, start = summaries["nan"], summaries["start"]
+    assert nan["refined_fraction"] == pytest.approx(nan["valid_fraction"])  # every answer refined
+    assert start["valid_fraction"] > nan["valid_fraction"]
+    assert start["refined_fraction"] < start["valid_fraction"]
+    with pytest.raises(SystemExit) as bad:  # argparse names the choices on stderr
+        _run(*common, "--out", tmp_path / "bad", "--on-reject", "drop")
+    assert bad.value.code == 2
