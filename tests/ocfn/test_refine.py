@@ -9,7 +9,7 @@ from ocfn.bspline import coefficients as bspline_coefficients
 from ocfn.errors import FrameError
 from ocfn.refine import RefineParams, refine_disparity, refine_with_mask
 from ocfn.stereo import DisparityRange, compute_disparity
-from tests.helpers.textures import band_limited_texture
+from tests.helpers.textures import band_limited_texture, render_surface
 
 
 def render(h, w, right_disparity, rng, *, noise=0.0, gain=1.0, offset=0.0):
@@ -121,10 +121,9 @@ def test_input_validation(rng):
         RefineParams(on_reject="drop")
 
 
-def test_rejected_pixels_do_not_bias_region_means_by_default(rng):
-    # a textured plane at 20.3 px with a textureless band on the object (scene x 80..160, soft
-    # edges): the refinement cannot refine the band, where an SGBM-like start is 0.2 px off;
-    # kept, those start values bias the region's mean
+def banded_plane(rng):
+    """A textured plane at 20.3 px with a textureless band on the object (scene x 80..160, soft
+    edges), and an SGBM-like start 0.2 px off on the band, unknown in the first 30 columns."""
     tex = band_limited_texture(rng)
     yy, xx = np.mgrid[:80, :200].astype(np.float64)
     scale = 400.0 / tex(xx, yy).std()
@@ -138,6 +137,14 @@ def test_rejected_pixels_do_not_bias_region_means_by_default(rng):
     start = np.full((80, 200), 20.3, np.float32)
     start[:, 80:160] = 20.5
     start[:, :30] = np.nan
+    return left, right, start
+
+
+def test_rejected_pixels_do_not_bias_region_means_by_default(rng):
+    # a textured plane at 20.3 px with a textureless band on the object (scene x 80..160, soft
+    # edges): the refinement cannot refine the band, where an SGBM-like start is 0.2 px off;
+    # kept, those start values bias the region's mean
+    left, right, start = banded_plane(rng)
     region = (slice(10, 70), slice(40, 190))
     default = refine_disparity(left, right, start)
     assert np.isnan(default[10:70, 100:140]).all()
@@ -168,24 +175,6 @@ def test_result_does_not_depend_on_the_row_strips(rng, monkeypatch, params):
         assert np.array_equal(np.isnan(strips), np.isnan(whole))
         np.testing.assert_allclose(strips, whole, rtol=0, atol=1e-5)
     assert np.isfinite(whole).mean() > 0.5
-
-
-def render_surface(h, w, disparity_at, rng, *, noise=1.0):
-    """12-bit pair of a smooth surface given by its left-view disparity ``d_L(x, y)``.
-
-    The right pixel ``x_r`` sees the surface point ``x_l = x_r + d_L(x_l, y)`` (solved by
-    fixed-point iteration, exact for slopes below 1 px/px).
-    """
-    yy, xx = np.mgrid[:h, :w].astype(np.float64)
-    x_l = xx + disparity_at(xx, yy)
-    for _ in range(60):
-        x_l = xx + disparity_at(x_l, yy)
-    tex = band_limited_texture(rng)
-    left, right = tex(xx, yy), tex(x_l, yy)
-    sd = left.std()
-    out = [np.clip(np.round(2048 + im / sd * 400 + rng.normal(0, noise, im.shape)), 0, 4095)
-           .astype(np.uint16) for im in (left, right)]
-    return out[0], out[1], disparity_at(xx, yy)
 
 
 @pytest.mark.parametrize("axis", ["x", "y"])
@@ -231,10 +220,10 @@ def test_curved_surface_follows_its_shape(rng):
     assert np.nanpercentile(np.abs(err), 99) < 0.2
 
 
-def test_step_edge_with_an_occluded_strip(rng):
-    # background at 20 px left of x0 = 120, a nearer object at 26 px from x0 on: the 6 px of
-    # background left of the object's edge are hidden in the right view (occluded)
-    h, w, x0, d_back, d_front = 90, 220, 120, 20.0, 26.0
+def occluded_step(rng, h=90, w=220, x0=120, d_back=20.0, d_front=26.0):
+    """Background at ``d_back`` left of ``x0``, a nearer object at ``d_front`` from ``x0`` on:
+    the ``d_front - d_back`` px of background left of the object's edge are hidden in the right
+    view. Returns the 12-bit views, x on the grid, the true disparity and the occluded mask."""
     tex_b, tex_f = band_limited_texture(rng), band_limited_texture(rng)
     yy, xx = np.mgrid[:h, :w].astype(np.float64)
     front_l = xx >= x0
@@ -245,6 +234,14 @@ def test_step_edge_with_an_occluded_strip(rng):
                      0, 4095).astype(np.uint16) for im in (left, right)]
     truth = np.where(front_l, d_front, d_back)
     occluded = (xx >= x0 - (d_front - d_back)) & ~front_l
+    return views, xx, truth, occluded
+
+
+def test_step_edge_with_an_occluded_strip(rng):
+    # background at 20 px left of x0 = 120, a nearer object at 26 px from x0 on: the 6 px of
+    # background left of the object's edge are hidden in the right view (occluded)
+    w, x0 = 220, 120
+    views, xx, truth, occluded = occluded_step(rng, w=w, x0=x0)
     sgbm = compute_disparity(*views, DisparityRange(16, 16))
     refined = refine_disparity(*views, sgbm)
     rows = slice(12, -12)
@@ -292,17 +289,8 @@ def test_plane_only_where_used_changes_nothing(rng, monkeypatch, strip):
 def test_start_mode_keeps_unrefined_starts_and_says_which(rng):
     # the textureless band of a printed plane cannot be refined: "start" keeps SGBM's value
     # there and the mask says it is not refined; "nan" drops it; both refine the rest alike
-    tex = band_limited_texture(rng)
-    yy, xx = np.mgrid[:80, :200].astype(np.float64)
-    scale = 400.0 / tex(xx, yy).std()
-    ramp = np.clip((np.abs(xx - 120.0) - 40.0) / 5.0, 0.0, 1.0)
-    left = np.round(2048 + scale * tex(xx, yy) * (0.5 - 0.5 * np.cos(np.pi * ramp)))
-    shifted = np.clip((np.abs(xx + 20.3 - 120.0) - 40.0) / 5.0, 0.0, 1.0)
-    right = np.round(2048 + scale * tex(xx + 20.3, yy) * (0.5 - 0.5 * np.cos(np.pi * shifted)))
-    start = np.full((80, 200), 20.3, np.float32)
-    start[:, 80:160] = 20.5
-    start[:, :30] = np.nan
-    views = (left.astype(np.uint16), right.astype(np.uint16))
+    left, right, start = banded_plane(rng)
+    views = (left, right)
     dropped, refined_nan = refine_with_mask(*views, start, RefineParams(on_reject="nan"))
     kept, refined = refine_with_mask(*views, start, RefineParams(on_reject="start"))
     np.testing.assert_array_equal(refined, refined_nan)
@@ -318,16 +306,8 @@ def test_start_mode_keeps_unrefined_starts_and_says_which(rng):
 def test_start_mode_still_drops_the_occluded_strip(rng):
     # a pixel that matches nothing (hidden in the right view) gets no value in "start" mode:
     # only pixels the refinement could not model keep SGBM's start
-    h, w, x0, d_back, d_front = 90, 220, 120, 20.0, 26.0
-    tex_b, tex_f = band_limited_texture(rng), band_limited_texture(rng)
-    yy, xx = np.mgrid[:h, :w].astype(np.float64)
-    front_l = xx >= x0
-    left = np.where(front_l, tex_f(xx, yy), tex_b(xx, yy))
-    right = np.where(xx + d_front >= x0, tex_f(xx + d_front, yy), tex_b(xx + d_back, yy))
-    views = [np.clip(np.round(2048 + im / left.std() * 400 + rng.normal(0, 1.0, im.shape)),
-                     0, 4095).astype(np.uint16) for im in (left, right)]
-    occluded = (xx >= x0 - (d_front - d_back)) & ~front_l
-    start = np.where(front_l | occluded, d_front, d_back).astype(np.float32)  # SGBM-like fattening
+    views, _, truth, occluded = occluded_step(rng)
+    start = np.where(occluded, truth.max(), truth).astype(np.float32)  # SGBM-like fattening
     start[:, :24] = np.nan
     out, refined = refine_with_mask(*views, start, RefineParams(on_reject="start"))
     rows = slice(12, -12)

@@ -9,7 +9,7 @@ import pytest
 from ocfn.refine import RefineParams, refine_disparity
 from ocfn.refine.slant_start import match_cost, refine_with_slant_start, stretched_start
 from ocfn.stereo import DisparityRange, compute_disparity
-from tests.helpers.textures import band_limited_texture
+from tests.helpers.textures import render_surface
 
 H, W = 100, 200
 
@@ -21,19 +21,10 @@ def render_plane(slope, axis, rng, *, noise=1.0):
     def plane(x, y):
         return 40.0 + slope * ((x - 120) if axis == "x" else (y - 50))
 
-    yy, xx = np.mgrid[:H, :W].astype(np.float64)
-    x_l = xx + plane(xx, yy)
-    for _ in range(80):  # a contraction for slopes below 1 px/px
-        x_l = xx + plane(x_l, yy)
-    tex = band_limited_texture(rng)
-    left, right = tex(xx, yy), tex(x_l, yy)
-    sd = left.std()
-    views = [np.clip(np.round(2048 + im / sd * 400 + rng.normal(0, noise, im.shape)), 0, 4095)
-             .astype(np.uint16) for im in (left, right)]
-    truth = plane(xx, yy)
+    left, right, truth = render_surface(H, W, plane, rng, noise=noise)
     lo = max(int(np.floor(truth.min())) - 4, 0)
     search = DisparityRange(lo, 16 * int(np.ceil((truth.max() + 5 - lo) / 16)))
-    return views[0], views[1], truth, search
+    return left, right, truth, search
 
 
 def interior(truth, search):
