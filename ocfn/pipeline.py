@@ -291,7 +291,7 @@ def _run(
     valid = np.isfinite(stereo_depth)
     disparity[~valid] = np.nan  # d + doffs <= 0 has no depth either
     refined &= valid
-    if options.refine and not refined.all() and refined.sum() < valid.sum():
+    if options.refine and refined.sum() < valid.sum():  # some answers kept a start value
         # the refined pixels are cleaned as a map of their own: an island of them joined to
         # the rest only through kept start values is what the cleaning drops without them
         refined &= np.isfinite(remove_small_regions(np.where(refined, disparity, np.nan),

@@ -329,16 +329,21 @@ class _Refinement:
             # a pixel given a shifted window's plane must match there itself: an occluded
             # pixel next to a nearer surface (SGBM fattens it) does not
             ys, xs = found
-            dv = self.d[ys, xs]
-            whole = np.floor(dv)
-            n = (xs - 1).astype(np.float32) - whole
-            f = whole + 1 - dv
-            value = evaluate_at(self.coeffs, n, f, ys.astype(np.float32))
-            u = (self.L[ys, xs] - value) / self.scale
-            fits = ((n >= 1) & (n <= self.w - 3)
-                    & (np.square(1 - np.minimum(u * u, 1)) >= _OCCLUDED))
+            weight, inside = self.weight_at(ys, xs, self.d[ys, xs])
+            fits = inside & (weight >= _OCCLUDED)
             self.ok[ys[~fits], xs[~fits]] = False
             self.unmatched[ys[~fits], xs[~fits]] = True
+
+    def weight_at(self, ys: np.ndarray, xs: np.ndarray, d: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """The Tukey weight of the residual of the pixels ``(ys, xs)`` matched at ``d`` (1-D),
+        and whether each match lies inside the right view's spline."""
+        whole = np.floor(d)
+        n = (xs - 1).astype(np.float32) - whole
+        f = whole + 1 - d
+        value = evaluate_at(self.coeffs, n, f, ys.astype(np.float32))
+        u = (self.L[ys, xs] - value) / self.scale
+        return np.square(1 - np.minimum(u * u, 1)), (n >= 1) & (n <= self.w - 3)
 
     def starts_that_match(self) -> None:
         """For ``on_reject="start"``: a start value kept must match there itself.
@@ -354,16 +359,14 @@ class _Refinement:
         keep = self.valid & ~self.ok & ~self.unmatched
         if not (self.params.robust and self.scale > 0 and keep.any()):
             return
-        start = self.d0
-        whole = np.floor(start)
-        n = (self.xs1 - whole).astype(np.float32)
-        f = (whole + 1 - start).astype(np.float32)
-        value, _ = bspline.evaluate(self.coeffs, n, f, self.ys)
-        u = (self.L - value) * np.float32(1 / self.scale)
-        weight = np.square(np.maximum(1 - u * u, 0))
-        off_view = (n < 1) | (n > self.w - 3)
-        weight[off_view] = 0
-        np.copyto(weight, self.weight, where=self.ok)
+        # the weights at the start, on the unrefined pixels of the kept ones' neighbourhoods
+        near = cv2.dilate(keep.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        ys, xs = np.nonzero(near & ~self.ok)
+        at_start, inside = self.weight_at(ys, xs, self.d0[ys, xs])
+        weight = self.weight.copy()  # the refined pixels keep their own
+        weight[ys, xs] = np.where(inside, at_start, 0)
+        off_view = np.zeros(keep.shape, bool)
+        off_view[ys, xs] = ~inside
         mean = cv2.blur(weight, (3, 3), borderType=cv2.BORDER_REFLECT)
         self.unmatched |= keep & ((mean < _OCCLUDED) | off_view)
 
