@@ -300,7 +300,8 @@ def test_start_mode_keeps_unrefined_starts_and_says_which(rng):
     np.testing.assert_array_equal(kept[band], start[band])  # the start value, untouched
     np.testing.assert_array_equal(kept[refined], dropped[refined])
     assert np.isnan(kept[:, :30]).all() and not refined[:, :30].any()  # no start, no answer
-    assert refine_disparity(*views, start, RefineParams(on_reject="start")) is not None
+    np.testing.assert_array_equal(  # the plain call gives the same disparity
+        refine_disparity(*views, start, RefineParams(on_reject="start")), kept)
 
 
 def test_start_mode_still_drops_the_occluded_strip(rng):
