@@ -47,10 +47,23 @@ def judge_sweep(response: dict[str, Any], steps: list[dict[str, Any]], cal: dict
     known = [u for u in repeat_u if u is not None]
     pooled = float(np.sqrt(np.mean(np.square(known)))) if known else None
     rep_dof = len(known) * (frames - 1) if known else None
-    repeat_u = [pooled] * len(repeat_u)
-    spread_u: list[float | None] = []
     rep_note = (f"the regions' mean, s/√F pooled over {len(known)} steps" if pooled is not None
                 else "one frame per step: not evaluated")
+    # the same from the regions' own frame-to-frame scatter, as if independent: R·N·(F − 1)
+    # degrees of freedom against N·(F − 1). The regions' mean scatters at least this much
+    # unless their frame noise cancels between regions, which nothing in a camera makes it do;
+    # with few frames and steps the observed scatter alone can come out far lower by chance
+    n_regions_max = max((len(s.get("regions", [])) for s in steps), default=0)
+    if pooled is not None and region_var and n_regions_max > 1:
+        independent = math.sqrt(s_region2 / n_regions_max / frames)
+        if independent > pooled:
+            rep_note = (f"the regions' own frame-to-frame s = {math.sqrt(s_region2):.3g} µm "
+                        f"pooled over {len(region_var)} region-steps, /√(R·F) with R = "
+                        f"{n_regions_max}: above the regions' mean's own s/√F pooled over "
+                        f"{len(known)} steps ({pooled:.3g} µm, {rep_dof} degrees of freedom)")
+            pooled, rep_dof = independent, len(region_var) * (frames - 1)
+    repeat_u = [pooled] * len(repeat_u)
+    spread_u: list[float | None] = []
     for k, step in enumerate(response["steps"]):
         n = step.get("n_regions") or 0
         spread = step.get("std_um")

@@ -233,6 +233,39 @@ def test_sweep_budget_uses_what_does_not_cancel():
     assert slope["U"] >= 2 * (1.5 / math.sqrt(3)) / math.sqrt(9000.0)
 
 
+def _repeat_u(steps):
+    from inspection.analysis.run import sweep_response
+
+    response = sweep_response(steps)
+    judge.judge_sweep(response, steps, gum.calibration_uncertainty(None), "Z925")
+    return next(c for c in response["steps"][1]["budget"]["components"]
+                if c["name"] == "repeatability across frames, this step")
+
+
+def test_sweep_repeatability_is_not_below_the_regions_own_frame_noise():
+    # 16 regions, each with its own 6 µm frame noise, 2 frames: the regions' mean repeats to
+    # 6/√(16·2) = 1.06 µm; its own scatter over 5 steps has 5 degrees of freedom and can come
+    # out far lower, the regions' pooled scatter (80) cannot; the larger of the two is kept
+    reps = [_repeat_u(_sweep_journal(noise_um=6.0, seed=seed)) for seed in range(8)]
+    assert min(r["u"] for r in reps) > 0.9 and max(r["u"] for r in reps) < 1.6
+    assert {r["dof"] for r in reps} == {5, 80}
+
+
+def test_sweep_repeatability_keeps_a_frame_error_common_to_every_region():
+    steps = _sweep_journal(noise_um=0.5, seed=3)
+    rng = np.random.default_rng(7)
+    for step in steps:  # every region of a frame moved by the same 4 µm-sigma error
+        shift = rng.normal(0.0, 4.0, 2) / 1000.0
+        for region in step["regions"]:
+            region["frame_depths_mm"] = [d + s for d, s in zip(region["frame_depths_mm"], shift,
+                                                               strict=True)]
+            region["depth_mm"] = float(np.mean(region["frame_depths_mm"]))
+    rep = _repeat_u(steps)
+    # the regions' own noise alone would give 0.5/√32 = 0.09 µm; the common error shows in
+    # the scatter of their mean (≈ 4/√2 µm) and that is what is kept, with its 5 degrees
+    assert rep["u"] > 1.0 and rep["dof"] == 5
+
+
 def test_fused_depth_is_checked_against_stereo():
     cal = gum.calibration_uncertainty(None)
     region = {"depth_mm": 240.0, "noise_um": 10.0, "n_eff": 1e4, "misfit_um": 0.0,
