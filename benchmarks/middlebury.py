@@ -31,9 +31,12 @@ range is the one the README's ``ndisp`` bound gives: disparities 1 .. ndisp px. 
 to the ground truth.
 
 ``--on-reject start`` keeps SGBM's value where the refinement does not refine a pixel
-(:attr:`ocfn.refine.RefineParams.on_reject`), to compare with the default.
+(:attr:`ocfn.refine.RefineParams.on_reject`), to compare with the default. ``--plane-fill``
+fills each hole whose stereo rim is one plane with that plane (:mod:`ocfn.planefill`, off by
+default).
 
-Run: ``.venv/bin/python benchmarks/middlebury.py [--scenes NAME ...] [--on-reject MODE]``
+Run: ``.venv/bin/python benchmarks/middlebury.py [--scenes NAME ...] [--on-reject MODE]
+[--plane-fill]``
 """
 
 from __future__ import annotations
@@ -217,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-refine", action="store_true", help="run the pipeline without refinement")
     ap.add_argument("--on-reject", choices=ON_REJECT, default=RefineParams().on_reject,
                     help="what a pixel the refinement does not refine gets (default: %(default)s)")
+    ap.add_argument("--plane-fill", action="store_true",
+                    help="fill holes whose stereo rim is one plane with it (ocfn.planefill)")
     args = ap.parse_args(argv)
     root = data_dir()
     if not root.is_dir():
@@ -225,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     dirs = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("mb"))
     if args.scenes:
         dirs = [p for p in dirs if p.name in set(args.scenes)]
-    options = PipelineOptions(refine=not args.no_refine,
+    options = PipelineOptions(refine=not args.no_refine, plane_fill=args.plane_fill,
                               refinement=RefineParams(on_reject=args.on_reject))
     cols = " | ".join(f"{m + ' bad2':>14s} {'dens':>5s} {'MAE':>5s}" for m in METHODS)
     print(f"{'scene':22s} | {cols} | {'pfm bg-fill':>11s} {'t[s]':>5s}")

@@ -129,6 +129,11 @@ def register(subparsers) -> None:
         "start (SGBM's value, except where it matches nothing: denser, less precise) or keep "
         "(SGBM's value); summary.json's refined_fraction says how many were refined "
         f"(default {DEFAULT_ON_REJECT})")
+    parser.add_argument(
+        "--plane-fill", action="store_true",
+        help="fill each hole whose stereo all round it lies on one plane with that plane (parts "
+        "made of planes; summary.json's plane_filled_fraction says how much; default off: the "
+        "prior fills every hole)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an --out folder that 'ocfn depth' wrote before (never a "
                         "folder holding other files or an input)")
@@ -220,6 +225,7 @@ def run_depth(args: argparse.Namespace) -> int:
             refine=not args.no_refine,
             refinement=RefineParams(on_reject=args.on_reject),
             bit_depth=args.bit_depth,
+            plane_fill=args.plane_fill,
         )
     except ValueError as exc:
         raise OcfnError(str(exc)) from exc

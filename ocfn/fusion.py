@@ -49,6 +49,7 @@ import numpy as np
 from ocfn.defaults import DEFAULT_FUSION, FUSION_MODES
 from ocfn.errors import FrameError, NoStereoMatchesError
 from ocfn.interpolate import fill_holes
+from ocfn.planefill import rim_plane_fill
 from ocfn.robust import huber_irls
 
 __all__ = [
@@ -106,6 +107,7 @@ class FusionResult:
     timings_s: dict[str, float]
     interp_fraction: float
     warnings: list[str] = field(default_factory=list)
+    plane_filled_fraction: float = 0.0
 
 
 def _linear_fit(
@@ -242,6 +244,9 @@ def fuse(
     kind: str = "depth",
     keep_stereo: bool | None = None,
     guide: np.ndarray | None = None,
+    plane_fill: bool = False,
+    plane_fill_min_px: int = 200,
+    plane_fill_inner_px: int = 0,
 ) -> FusionResult:
     """Fuse a relative depth with the cleaned stereo depth (paper eq. 3–8).
 
@@ -263,6 +268,13 @@ def fuse(
         The rectified left image: ``Interp`` then splits a hole at the strongest significant
         image edge in it instead of bridging it with a ramp (:func:`ocfn.interpolate.fill_holes`).
         Default None: the scan-line interpolation of the paper's ``Interp``.
+    plane_fill : bool
+        In each hole of at least ``plane_fill_min_px`` whose stereo rim is one plane,
+        ``D_scaled`` is that plane (:func:`ocfn.planefill.rim_plane_fill`), so eq. 8 fills the
+        hole with it. Off by default (and not part of the paper's eq. 3–8).
+    plane_fill_min_px, plane_fill_inner_px : int
+        The least hole area the plane fill considers, and the distance from a hole inside
+        which its rim's stereo is not used (the pipeline passes the refinement's reach).
 
     Returns
     -------
@@ -307,6 +319,18 @@ def fuse(
     scaled = apply_scale(prior, fit, far_mm=far_mm)
     t1 = time.perf_counter()
     timings["fit"] = t1 - t0
+    plane_filled = 0.0
+    if plane_fill:  # holes in one plane take that plane (ocfn.planefill)
+        planes = rim_plane_fill(stereo_depth, min_area_px=plane_fill_min_px,
+                                inner_px=plane_fill_inner_px)
+        np.copyto(scaled, planes.depth, where=np.isfinite(planes.depth))
+        plane_filled = planes.fraction
+        log.debug("fuse: %d of %d holes of >= %d px filled with their rim's plane (%.1f %% of "
+                  "the view)", planes.filled, planes.holes, plane_fill_min_px,
+                  100.0 * plane_filled)
+        now = time.perf_counter()
+        timings["plane_fill"] = now - t1
+        t1 = now
 
     certainty = confidence_map(stereo_depth, scaled)
     t2 = time.perf_counter()
@@ -341,4 +365,5 @@ def fuse(
         timings_s=timings,
         interp_fraction=float(np.count_nonzero(needed)) / needed.size,
         warnings=warnings,
+        plane_filled_fraction=plane_filled,
     )

@@ -41,6 +41,9 @@ class PipelineOptions:
     bit_depth : int or None
         The frames' declared bit depth (8, 10, 12, 14 or 16); None: the calibration's
         ``metadata["bit_depth"]``, else the container's (:mod:`ocfn.image`).
+    plane_fill : bool
+        Fill each hole of at least ``min_region_px`` whose stereo rim is one plane with that
+        plane (:mod:`ocfn.planefill`), for parts made of planes; off by default.
     """
 
     mono: str = "guided"
@@ -52,6 +55,7 @@ class PipelineOptions:
     refinement: RefineParams = field(default_factory=RefineParams)
     verify: VerifyParams | None = field(default_factory=VerifyParams)
     bit_depth: int | None = None
+    plane_fill: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.mono, str) or not self.mono:

@@ -51,6 +51,7 @@ from ocfn.fusion import fuse
 from ocfn.image import grey, normalise
 from ocfn.mono import load_mono
 from ocfn.options import PipelineOptions
+from ocfn.planefill import MIN_PLANE_FILL_PX
 from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
 from ocfn.refine import prefilter_pair, refine_with_mask
 from ocfn.stages import bit_depth, judge, search_range
@@ -75,7 +76,8 @@ class DepthResult:
     -> seconds and ``total``; ``valid_fraction`` of pixels with stereo depth; ``R1`` (3, 3) and
     ``P1`` (3, 4) of the rectified left camera; ``warnings``; ``refined`` (H, W) bool, the
     pixels whose disparity is the sub-pixel refinement's estimate (the others keep SGBM's value:
-    :meth:`measured_stereo_depth` leaves them out).
+    :meth:`measured_stereo_depth` leaves them out); ``plane_filled_fraction`` the share of the
+    view that :attr:`PipelineOptions.plane_fill` filled with its holes' rim planes.
     """
 
     depth: np.ndarray
@@ -96,6 +98,17 @@ class DepthResult:
     depth_range: dict | None = None
     checks: dict = field(default_factory=dict)
     refined: np.ndarray | None = None
+    plane_filled_fraction: float = 0.0
+
+    def blind_columns(self) -> int:
+        """How many columns on the left have no possible stereo match, px.
+
+        A left-view pixel in column ``x`` matches at ``x - d``: left of the searched
+        ``min_disparity`` (and of SGBM's first block) the right view holds no candidate at any
+        searched disparity, so the fused depth there is the prior's extrapolation alone.
+        """
+        block = self.options.stereo.block_size
+        return max(block, self.search[0]) if self.search else block
 
     def measured_stereo_depth(self) -> np.ndarray:
         """``stereo_depth`` on the refined pixels alone (NaN elsewhere), float32 mm.
@@ -137,6 +150,9 @@ class DepthResult:
             "valid_fraction": self.valid_fraction,
             "refined_fraction": (float(self.refined.mean()) if self.refined is not None
                                  else None),
+            "plane_fill": self.options.plane_fill,
+            "plane_filled_fraction": self.plane_filled_fraction,
+            "blind_columns_px": self.blind_columns(),
             "depth_is_metric": self.depth_is_metric,
             "checks": dict(self.checks),
             "depth_mm": stats,
@@ -347,7 +363,10 @@ def _run(
             f"mono '{options.mono}' returned {relative.shape}, expected {stereo_depth.shape}"
         )
     t = lap("mono", t)
-    fused = fuse(relative, stereo_depth, mode=options.fusion, kind=prior.kind)
+    fused = fuse(relative, stereo_depth, mode=options.fusion, kind=prior.kind,
+                 plane_fill=options.plane_fill,
+                 plane_fill_min_px=max(options.min_region_px, MIN_PLANE_FILL_PX),
+                 plane_fill_inner_px=refinement.reach_px if options.refine else 0)
     fuse_s = time.perf_counter() - t
     timings.update(fused.timings_s)
     timings["fusion_checks"] = max(0.0, fuse_s - sum(fused.timings_s.values()))
@@ -366,6 +385,7 @@ def _run(
         warnings=warnings,
         depth_is_metric=checked.metric,
         checks=checked.checks,
+        plane_filled_fraction=fused.plane_filled_fraction,
         **common,
     )
 

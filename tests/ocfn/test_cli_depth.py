@@ -164,3 +164,22 @@ def test_on_reject_start_answers_more_and_says_how_many_are_refined(files, tmp_p
     with pytest.raises(SystemExit) as bad:  # argparse names the choices on stderr
         _run(*common, "--out", tmp_path / "bad", "--on-reject", "drop")
     assert bad.value.code == 2
+
+
+def test_plane_fill_is_off_by_default_and_says_how_much_it_filled(files, tmp_path):
+    folder, _ = files
+    common = ("--left", folder / "left.png", "--right", folder / "right.png",
+              "--calib", folder / "calibration.json", "--depth-range", "220,320")
+    summaries, depths = {}, {}
+    for name, extra in (("off", ()), ("on", ("--plane-fill",))):
+        out = tmp_path / name
+        assert _run(*common, "--out", out, *extra) == 0
+        summaries[name] = json.loads((out / "summary.json").read_text())
+        depths[name] = read_float_tiff(out / "depth.tiff")
+    off, on = summaries["off"], summaries["on"]
+    assert off["plane_fill"] is False and off["plane_filled_fraction"] == 0
+    assert on["plane_fill"] is True
+    assert 0 <= on["plane_filled_fraction"] < 1 - on["valid_fraction"]
+    assert on["blind_columns_px"] >= 5
+    stereo = np.isfinite(read_float_tiff(tmp_path / "on" / "stereo_depth.tiff"))
+    np.testing.assert_array_equal(depths["on"][stereo], depths["off"][stereo])
