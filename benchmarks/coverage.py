@@ -11,9 +11,10 @@ Results: each card's depth (truth: the rendered card's plane fitted the same way
 displacement and each sweep's slope (truth: the rendered travel), each single-shot plane's
 depth (truth: the least-squares plane of the rendered surface over the very pixels the
 measured plane used, on the measured plane's centre ray: the same measurand).
-Planes the fused map found where stereo has no match (the prior alone) are not reported as
-measured (the analysis abstains: no stereo, no measurement); they are counted apart and are
-misses in the "all" row (no answer = wrong); the row "all, abstentions left out" stands beside.
+Planes the fused map found where stereo has no match (the prior alone), or with no pixel of
+the measured map to fit, are not reported as measured (the analysis abstains: no stereo, no
+measurement); they are counted apart and are misses in the "all" row (no answer = wrong); the
+row "all, abstentions left out" stands beside.
 The stage is declared to the budget by its specification; the rig renders at the stage's
 reported position, so its truth holds no stage error: for slopes the table also gives E_n with
 the camera's part of U alone (the stage components left out).
@@ -21,8 +22,8 @@ the camera's part of U alone (the stage components left out).
 The sheet of the bundled scene lies 0.2 mm in front of its board, so a plane over both spans two
 surfaces; two extra runs put the sheet flush with the board and are tabled apart.
 
-    nice .venv/bin/python benchmarks/coverage.py [--quick] [--keep DIR] [--card-frames 1]
-        [--sheet-frames 3] [--only cards|sweep|sheet] [--json FILE]
+    nice .venv/bin/python benchmarks/coverage.py [--quick] [--keep DIR] [--card-frames N]
+        [--sheet-frames 3] [--only cards|sweep|sheet] [--validation] [--json FILE]
 
 Targets: fraction with |E_n| ≤ 1 ≥ 0.9 (0.95 the aim), median U/|error| ≤ 3.
 """
@@ -55,10 +56,13 @@ def _set(text: str, key: str, value: str) -> str:
     return new
 
 
-def card_recipe(seed: int, shift_mm: float, frames: int = 1) -> str:
+def card_recipe(seed: int, shift_mm: float, frames: int | None = None) -> str:
+    """The bundled card recipe with another sensor seed and layout (``frames``: None keeps the
+    recipe's own)."""
     text = (ROOT / "recipes" / "card-depth.toml").read_text(encoding="utf-8")
     text = _set(text, "seed", str(seed))
-    text = _set(text, "frames", str(frames))
+    if frames is not None:
+        text = _set(text, "frames", str(frames))
     if shift_mm:
         vary = "\n".join(f'"card-{label}.center_mm" = {_card_centre(label, shift_mm)}'
                          for label in CARD_LABELS)
@@ -151,6 +155,11 @@ def results(kind: str, label: str, analysis: dict) -> list[dict]:
         for plane in analysis.get("planes", []):
             budget = plane.get("budget")
             truth = plane.get("truth_at_centre_mm")
+            if plane.get("depth_mm") is None:  # found, nothing on the measured map: a miss
+                rows.append({"type": "plane depth, no stereo (abstained)", "run": label,
+                             "item": plane["region"], "error": float("nan"), "U": 0.0,
+                             "unit": "mm"})
+                continue
             if truth is not None and budget:
                 alone = any("without stereo support" in w for w in budget.get("warnings", []))
                 kind = "plane depth, no stereo (abstained)" if alone else "plane depth"
@@ -195,17 +204,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="one run of each kind")
     parser.add_argument("--keep", type=Path, help="keep the run folders here")
     parser.add_argument("--json", type=Path, help="write every result here")
-    parser.add_argument("--card-frames", type=int, default=1,
-                        help="frames per card scene (the budget's repeatability needs >= 2)")
+    parser.add_argument("--card-frames", type=int, default=None,
+                        help="frames per card scene (default: the recipe's, 3; the budget's "
+                             "repeatability needs >= 2, and with 1 it says U leaves it out)")
     parser.add_argument("--sheet-frames", type=int, default=1,
                         help="frames per inclined-sheet shot (the bundled recipe takes 1)")
     parser.add_argument("--only", choices=("cards", "sweep", "sheet"), help="one kind of run")
+    parser.add_argument("--validation", action="store_true",
+                        help="other seeds, textures, layouts and inclinations than the default "
+                             "set (a check on runs the budgets were not looked at against)")
     args = parser.parse_args(argv)
     plan: list[tuple[str, str, str]] = []
     card_runs = [(s, d) for d in (0.0, 5.0, -5.0) for s in (1, 2, 3)]
     sweep_runs = [(t, st) for t in (212, 7, 99) for st in (30.0, 60.0)]
     sheet_runs = [(1, 35.0, False), (2, 35.0, False), (3, 25.0, False), (4, 45.0, False),
                   (5, 30.0, False), (6, 35.0, True), (7, 30.0, True)]
+    if args.validation:
+        card_runs = [(s, d) for d in (0.0, 3.0, -4.0) for s in (41, 42, 43)]
+        sweep_runs = [(t, st) for t in (31, 57, 1234) for st in (30.0, 45.0)]
+        sheet_runs = [(41, 28.0, False), (42, 33.0, False), (43, 40.0, False),
+                      (44, 38.0, False), (45, 27.0, False), (46, 42.0, True), (47, 32.0, True)]
     if args.quick:
         card_runs, sweep_runs, sheet_runs = card_runs[:1], sweep_runs[:1], sheet_runs[:1]
     for seed, shift in card_runs:
@@ -232,7 +250,9 @@ def main(argv: list[str] | None = None) -> int:
             worst = max((_en(r) for r in new), default=float("nan"))
             print(f"[{number}/{len(plan)}] {label}: {len(new)} results, worst |E_n| "
                   f"{worst:.2f}, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-    print(f"{len(plan)} virtual-rig runs ({args.card_frames} frame(s) per card scene, "
+    card_frames = args.card_frames or "the recipe's " + re.search(
+        r"(?m)^frames\s*=\s*(\d+)", (ROOT / "recipes" / "card-depth.toml").read_text())[1]
+    print(f"{len(plan)} virtual-rig runs ({card_frames} frame(s) per card scene, "
           f"{args.sheet_frames} per sheet shot), "
           f"{len(rows)} results, "
           f"{time.perf_counter() - started:.0f} s\n")

@@ -162,7 +162,8 @@ class Runner:
             robust, trim = protocol.regions.robust, protocol.regions.trim_sigma
         else:  # planes are found on the dense fused depth, whatever they are measured on
             assert not isinstance(protocol, CaptureSpec), "a calibration capture has no Analyse"
-            regions = shot_regions(first.depth, protocol, P1=first.P1, truth=truth)
+            regions = shot_regions(first.depth, protocol, P1=first.P1, truth=truth,
+                                   blind_px=_blind_columns(first))
             robust, trim = protocol.robust, protocol.trim_sigma
         rows = fit_regions(maps, regions, P1=first.P1, robust=robust, trim_sigma=trim,
                            truth_depth=truth_depth, truth_labels=_truth_field(truth, "labels"),
@@ -235,6 +236,12 @@ class Runner:
         log.debug("step %s begins", step)
         if self.ctx.progress is not None and step is not None:
             self.ctx.progress.set_postfix_str(f"step {step}", refresh=False)
+
+
+def _blind_columns(result: Any) -> int:
+    """The result's blind band (``DepthResult.blind_columns``); 0 for a pipeline without one."""
+    blind = getattr(result, "blind_columns", None)
+    return int(blind()) if callable(blind) else 0
 
 
 def measure_source(recipe: Recipe) -> str:

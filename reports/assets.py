@@ -80,14 +80,28 @@ def _depth_cached(run: RunFolder, cache: dict, step: int) -> np.ndarray:
     return cache[step]
 
 
+def _measured_depth(run: RunFolder, cache: dict, stereo: dict, step: int) -> np.ndarray:
+    """The map the step's planes were measured on: its stereo depth for ``measure_on =
+    "stereo"`` (a fused map's filled pixels would draw as a flatness nothing measured)."""
+    if run.step(step).measure_on != "stereo":
+        return _depth_cached(run, cache, step)
+    if step not in stereo:
+        stereo[step] = run.read_depth(step, which="stereo_depth")
+    return stereo[step]
+
+
 def deviation_maps(run: RunFolder, cache: dict) -> tuple[list[tuple[dict, DeviationMap]],
                                                           list[str]]:
     """Refit every plane of ``analysis.json["planes"]``; planes that cannot be fitted are named
     in the returned warnings instead of stopping the report."""
     out, warnings = [], []
+    stereo: dict[int, np.ndarray] = {}
     for entry in run.judged.planes:
         step, name = int(entry["step"]), str(entry["region"])
-        depth = _depth_cached(run, cache, step)
+        if entry.get("depth_mm") is None:  # found but not measured: nothing to refit
+            warnings.append(f"plane {name!r} of step {step}: {entry.get('depth_text')}")
+            continue
+        depth = _measured_depth(run, cache, stereo, step)
         mask = run.read_mask(entry["mask"], depth.shape) if entry.get("mask") else None
         try:
             region, _ = region_mask(depth.shape, bbox_px=entry.get("bbox_px"), mask=mask)

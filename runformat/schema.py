@@ -188,6 +188,7 @@ class StepEntry:
     completed_utc: str | None = None
     truth: str | None = None
     regions: tuple[dict[str, Any], ...] = field(default=(), compare=False)
+    measure_on: str | None = None
 
 
 def parse_steps(manifest: dict[str, Any], path: Path, *, error: ErrorType = RunFolderError
@@ -223,7 +224,8 @@ def parse_steps(manifest: dict[str, Any], path: Path, *, error: ErrorType = RunF
                              summary=_text(entry.get("summary")),
                              completed_utc=_text(entry.get("completed_utc")),
                              truth=_text(entry.get("truth")),
-                             regions=tuple(r for r in regions if isinstance(r, dict))))
+                             regions=tuple(r for r in regions if isinstance(r, dict)),
+                             measure_on=_text(entry.get("measure_on"))))
     return tuple(out)
 
 

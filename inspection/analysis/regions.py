@@ -61,7 +61,7 @@ def grid_regions(box: tuple | list, grid: GridSpec) -> list[dict[str, Any]]:
 
 
 def shot_regions(depth: np.ndarray, protocol: CardSpec | ShotSpec, *, P1: np.ndarray,
-                 truth: Any = None) -> list[dict[str, Any]]:
+                 truth: Any = None, blind_px: int = 0) -> list[dict[str, Any]]:
     """The regions of a card or single-shot step: the recipe's boxes or the planes found.
 
     Card planes are found as depth layers (:func:`~inspection.analysis.fitting.find_layers`,
@@ -74,7 +74,15 @@ def shot_regions(depth: np.ndarray, protocol: CardSpec | ShotSpec, *, P1: np.nda
     (:func:`~inspection.analysis.edges.trim_occluding_edges`); a card that the margin would
     empty is measured untrimmed. A card with no plane gets a region without a mask
     (reported as not found). ``truth`` is never used to find or match anything.
+
+    Nothing is found in the ``blind_px`` columns on the left where stereo has no possible
+    match (:meth:`ocfn.pipeline.DepthResult.blind_columns`): the fused depth there is the
+    prior's extrapolation, not a view of the scene's depth, and a plane found in it would be
+    one the camera cannot measure.
     """
+    if blind_px > 0:
+        depth = np.array(depth, dtype=np.float32, copy=True)
+        depth[:, :blind_px] = np.nan
     if isinstance(protocol, CardSpec):
         nominal = dict(protocol.nominal_mm)
         if protocol.regions:

@@ -110,6 +110,8 @@ def analyse(manifest: dict[str, Any], recipe: Recipe,
     if steps:
         for region in steps[0].get("regions", []):
             if region.get("depth_mm") is None:
+                if not isinstance(recipe.protocol, CardSpec):  # found, but nothing to fit
+                    out["planes"].append(unmeasured_plane(steps[0]["index"], region))
                 continue
             out["planes"].append({"step": steps[0]["index"], "region": region["region"],
                                   "bbox_px": region.get("bbox_px"), "mask": region.get("mask"),
@@ -120,7 +122,8 @@ def analyse(manifest: dict[str, Any], recipe: Recipe,
                 if region.get(key) is not None:
                     out["planes"][-1][key] = region[key]
     flatness = [(p["region"], p["ptv_um"], p["noise_ptv_um"]) for p in out["planes"]
-                if not isinstance(recipe.protocol, CardSpec) or p["region"].startswith("card-")]
+                if p["ptv_um"] is not None and (not isinstance(recipe.protocol, CardSpec)
+                                                or p["region"].startswith("card-"))]
     criteria, verdict = judge.evaluate(recipe.acceptance, values, rule=rule, budgets=budgets,
                                        flatness=flatness)
     metric = metric_depth_criterion(steps)
@@ -133,6 +136,16 @@ def analyse(manifest: dict[str, Any], recipe: Recipe,
     complete = planned is None or len(steps) >= planned
     out["verdict"] = verdict if complete else "INCOMPLETE"
     return out
+
+
+def unmeasured_plane(step: int, region: dict[str, Any]) -> dict[str, Any]:
+    """A found plane with nothing to fit on the measured map: listed, not measured, no U."""
+    return {"step": step, "region": region["region"], "bbox_px": region.get("bbox_px"),
+            "mask": region.get("mask"), "depth_mm": None, "rms_um": None, "ptv_um": None,
+            "tolerance_um": None, "budget": None, "measured": False, "noise_um": None,
+            "n_eff": None, "noise_ptv_um": None,
+            "depth_text": "not measured (found on the fused depth; no pixel of the measured "
+                          "depth map in the region to fit)"}
 
 
 def metric_depth_criterion(steps: list[dict[str, Any]]) -> dict[str, Any] | None:
