@@ -107,3 +107,35 @@ def test_vector_figures_are_saved_as_png_or_svg(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "pypdfium2", None)  # as if it were not installed
     svg = save_drawing(drawing, tmp_path / "residuals")
     assert svg.suffix == ".svg" and "residual (µm)" in svg.read_text(encoding="utf-8")
+
+
+def test_deviation_maps_are_drawn_on_the_map_the_step_was_measured_on(fresh_sweep):
+    import json
+
+    import cv2
+
+    from reports.assets import deviation_maps
+    from reports.load import load_run
+
+    manifest_path = fresh_sweep / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    stereo_path = fresh_sweep / manifest["steps"][0]["stereo_depth"]
+    stereo = cv2.imread(str(stereo_path), cv2.IMREAD_UNCHANGED)
+    stereo[:, : stereo.shape[1] // 2] = np.nan  # the stereo answered on the right half only
+    cv2.imwrite(str(stereo_path), stereo)
+
+    def maps() -> tuple[list[float], list[str]]:
+        fitted, warnings = deviation_maps(load_run(fresh_sweep), {})
+        return [float(np.isfinite(d.residual_um).mean()) for _, d in fitted if d.step == 0], [
+            w for w in warnings if "of step 0" in w]
+
+    on_fused, fused_warnings = maps()
+    for step in manifest["steps"]:
+        step["measure_on"] = "stereo"
+    manifest_path.write_text(json.dumps(manifest))
+    on_stereo, stereo_warnings = maps()
+    assert min(on_fused) > 0.9 and not fused_warnings
+    # the left column's regions have no stereo: named, not drawn from the fused map
+    assert len(on_stereo) + len(stereo_warnings) == len(on_fused)
+    # the right column's regions reach past the middle: a third of them has no stereo
+    assert stereo_warnings and on_stereo and max(on_stereo) < 0.7
