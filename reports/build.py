@@ -44,6 +44,15 @@ log = logging.getLogger(__name__)
 TITLE = "OCFN Inspect acceptance report"
 
 
+def _span_text(residual_um) -> str:
+    """The 0.1–99.9 % span of a deviation map: its peak to valley without the rarest outliers."""
+    import numpy as np
+
+    values = residual_um[np.isfinite(residual_um)]
+    low, high = np.percentile(values, [0.1, 99.9])
+    return f"0.1–99.9 % span {float(high - low):.4g} µm"
+
+
 def resolve_operator(run: RunFolder, operator: str | None) -> str:
     """The operator: ``--operator``, else the manifest's, else the recipe's, else 'not recorded'."""
     for candidate in (operator, run.info.operator, run.recipe.get("operator"),
@@ -249,9 +258,10 @@ def _deviation(assets: Assets, outcome: RenderOutcome) -> list:
             tolerance, inside = "no tolerance set (no green band)", ""
         caption = paragraph(
             f"analysis: depth {fmt(entry.get('depth_mm'), 8)} mm, RMS {fmt(entry.get('rms_um'), 4)}"
-            f" µm, peak to valley {fmt(entry.get('ptv_um'), 4)} µm, {tolerance}. Report refit: "
-            f"RMS {dev.rms_um:.3g} µm, peak to valley {dev.ptv_um:.4g} µm over {dev.n_px} px"
-            f"{inside}; relief exaggerated ×{plane.exaggeration:.3g}.", "small")
+            f" µm, peak to valley {fmt(entry.get('ptv_um'), 4)} µm, {tolerance}. Report refit, "
+            f"every pixel, outliers included: RMS {dev.rms_um:.3g} µm, peak to valley "
+            f"{dev.ptv_um:.4g} µm over {dev.n_px} px ({_span_text(dev.residual_um)}){inside}; "
+            f"relief exaggerated ×{plane.exaggeration:.3g}.", "small")
         own_bar = [] if shared else [vector.deviation_colorbar(scale_um=assets.scale_um,
                                                                tolerance_um=dev.tolerance_um)]
         story.append(KeepTogether([heading, table, *own_bar, caption, Spacer(1, 3 * mm)]))

@@ -60,6 +60,8 @@ def test_sweep_report_holds_the_verdict_and_the_analysis_numbers(sweep_run):
     for plane in analysis["planes"]:
         assert f"Step 0, region {plane['region']}: flatness (peak to valley) " \
                f"{fmt(plane['ptv_um'], 4)} µm" in text
+    # the refit is every pixel's, outliers included, with the span that leaves the rarest out
+    assert "outliers included" in text and "0.1–99.9 % span" in text
     assert "commanded displacement (µm)" in text and "residual (µm)" in text
     assert "Depth comparison" in text and "Appendix A: recipe" in text
     assert analysis["uncertainty_statement"][:40] in text
