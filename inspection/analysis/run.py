@@ -139,13 +139,14 @@ def analyse(manifest: dict[str, Any], recipe: Recipe,
 
 
 def unmeasured_plane(step: int, region: dict[str, Any]) -> dict[str, Any]:
-    """A found plane with nothing to fit on the measured map: listed, not measured, no U."""
+    """A region with nothing to fit on the measured map: listed, not measured, no U."""
+    found = "found on the fused depth; " if region.get("mask") else ""
     return {"step": step, "region": region["region"], "bbox_px": region.get("bbox_px"),
             "mask": region.get("mask"), "depth_mm": None, "rms_um": None, "ptv_um": None,
             "tolerance_um": None, "budget": None, "measured": False, "noise_um": None,
             "n_eff": None, "noise_ptv_um": None,
-            "depth_text": "not measured (found on the fused depth; no pixel of the measured "
-                          "depth map in the region to fit)"}
+            "depth_text": f"not measured ({found}no pixel of the measured depth map in the "
+                          f"region to fit)"}
 
 
 def metric_depth_criterion(steps: list[dict[str, Any]]) -> dict[str, Any] | None:

@@ -40,7 +40,8 @@ def test_a_found_plane_with_nothing_to_fit_is_listed_as_not_measured():
     measured = {"region": "plane-0", "bbox_px": [0, 0, W, H], "depth_mm": 250.0,
                 "frame_depths_mm": [250.0], "rms_um": 20.0, "ptv_um": 120.0, "n_px": 60000,
                 "noise_um": 20.0, "n_eff": 600.0, "misfit_um": 0.0}
-    empty = {"region": "plane-1", "bbox_px": [0, 0, 40, H], "n_px": 0}
+    empty = {"region": "plane-1", "bbox_px": [0, 0, 40, H], "n_px": 0,
+             "mask": "regions/step0000_plane-1.png"}
     manifest = {"run_id": "20261218T000000Z_textureless-paper",
                 "steps": [{"index": 0, "regions": [measured, empty]}]}
     planes = analyse(manifest, recipe)["planes"]
@@ -49,6 +50,10 @@ def test_a_found_plane_with_nothing_to_fit_is_listed_as_not_measured():
     assert planes[1]["measured"] is False and planes[1]["depth_mm"] is None
     assert planes[1]["budget"] is None
     assert planes[1]["depth_text"].startswith("not measured (found on the fused depth")
+    box = {"region": "label", "bbox_px": [0, 0, 40, H], "n_px": 0}  # a recipe's box: not found
+    manifest["steps"][0]["regions"] = [measured, box]
+    text = analyse(manifest, recipe)["planes"][1]["depth_text"]
+    assert text == "not measured (no pixel of the measured depth map in the region to fit)"
 
 
 def test_the_sheet_recipe_fills_planar_holes_and_measures_on_stereo():
