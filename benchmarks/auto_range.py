@@ -52,7 +52,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from middlebury import data_dir, fill_from_background, load_scene  # noqa: E402
+from middlebury import fill_from_background, load_scene, scene_dirs  # noqa: E402
 
 from ocfn.autorange import COARSE_UNCERTAINTY_PX  # noqa: E402
 from ocfn.pipeline import PipelineOptions, run_pipeline, run_pipeline_rectified  # noqa: E402
@@ -139,10 +139,7 @@ def _runs(run, geometry, gt_values: np.ndarray, options: PipelineOptions, floor:
 
 
 def middlebury_rows(names: set[str] | None, options: PipelineOptions, floor: bool = False):
-    root = data_dir()
-    for folder in sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("mb")):
-        if names and folder.name not in names:
-            continue
+    for folder in scene_dirs(sorted(names) if names else None) or []:
         scene = load_scene(folder)
         height, width = scene.gt.shape
         calib_txt = folder / "calib.txt"

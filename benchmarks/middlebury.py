@@ -67,6 +67,19 @@ def data_dir() -> Path:
     return base / "data" / "stereo"
 
 
+def scene_dirs(names: list[str] | None = None) -> list[Path] | None:
+    """The scene folders (``mb*``) of :func:`data_dir`, sorted; only ``names`` when given.
+
+    None, with a message on stderr, when there is no data folder.
+    """
+    root = data_dir()
+    if not root.is_dir():
+        print(f"no Middlebury data at {root} (set OCFN_SHARED_DIR)", file=sys.stderr)
+        return None
+    dirs = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("mb"))
+    return [p for p in dirs if p.name in set(names)] if names else dirs
+
+
 @dataclass
 class Scene:
     name: str
@@ -223,13 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plane-fill", action="store_true",
                     help="fill holes whose stereo rim is one plane with it (ocfn.planefill)")
     args = ap.parse_args(argv)
-    root = data_dir()
-    if not root.is_dir():
-        print(f"no Middlebury data at {root} (set OCFN_SHARED_DIR)", file=sys.stderr)
+    dirs = scene_dirs(args.scenes)
+    if dirs is None:
         return 2
-    dirs = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("mb"))
-    if args.scenes:
-        dirs = [p for p in dirs if p.name in set(args.scenes)]
     options = PipelineOptions(refine=not args.no_refine, plane_fill=args.plane_fill,
                               refinement=RefineParams(on_reject=args.on_reject))
     cols = " | ".join(f"{m + ' bad2':>14s} {'dens':>5s} {'MAE':>5s}" for m in METHODS)

@@ -70,13 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", nargs="*", help="scene folder names (default: all)")
     ap.add_argument("--on-reject", choices=ON_REJECT, default=RefineParams().on_reject)
     args = ap.parse_args(argv)
-    root = mb.data_dir()
-    if not root.is_dir():
-        print(f"no Middlebury data at {root} (set OCFN_SHARED_DIR)", file=sys.stderr)
+    dirs = mb.scene_dirs(args.scenes)
+    if dirs is None:
         return 2
-    dirs = sorted(p for p in root.iterdir() if p.is_dir() and p.name.startswith("mb"))
-    if args.scenes:
-        dirs = [p for p in dirs if p.name in set(args.scenes)]
     options = PipelineOptions(refinement=RefineParams(on_reject=args.on_reject))
     names = [stage for stage, _ in STAGES]
     scores: dict[str, list[tuple[float, float, float]]] = {n: [] for n in names}
