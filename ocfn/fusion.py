@@ -49,7 +49,7 @@ import numpy as np
 from ocfn.defaults import DEFAULT_FUSION, FUSION_MODES
 from ocfn.errors import FrameError, NoStereoMatchesError
 from ocfn.interpolate import fill_holes
-from ocfn.planefill import rim_plane_fill
+from ocfn.planefill import MIN_PLANE_FILL_PX, rim_plane_fill
 from ocfn.robust import huber_irls
 
 __all__ = [
@@ -245,7 +245,7 @@ def fuse(
     keep_stereo: bool | None = None,
     guide: np.ndarray | None = None,
     plane_fill: bool = False,
-    plane_fill_min_px: int = 200,
+    plane_fill_min_px: int = MIN_PLANE_FILL_PX,
     plane_fill_inner_px: int = 0,
 ) -> FusionResult:
     """Fuse a relative depth with the cleaned stereo depth (paper eq. 3–8).
