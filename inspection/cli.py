@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "depth": "ocfn.cli",
     "stage": "stage.cli",
     "calibrate": "inspection.calibrate_cli",
+    "veil": "ocfn.veil_cli",
     "run": "inspection.run_cli",
     "report": "reports.cli",
 }

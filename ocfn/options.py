@@ -44,6 +44,10 @@ class PipelineOptions:
     plane_fill : bool
         Fill each hole of at least ``min_region_px`` whose stereo rim is one plane with that
         plane (:mod:`ocfn.planefill`), for parts made of planes; off by default.
+    veil : bool
+        Take the veil of unfocused light out of the raw frame before matching when the
+        calibration's ``metadata["veil"]`` describes it (:mod:`ocfn.veil`); on by default. Raw
+        frames only: a rectified pair is used as given.
     """
 
     mono: str = "guided"
@@ -56,6 +60,7 @@ class PipelineOptions:
     verify: VerifyParams | None = field(default_factory=VerifyParams)
     bit_depth: int | None = None
     plane_fill: bool = False
+    veil: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.mono, str) or not self.mono:

@@ -57,6 +57,7 @@ from ocfn.refine import prefilter_pair, refine_with_mask
 from ocfn.stages import bit_depth, judge, search_range
 from ocfn.stereo import compute_disparity_full_width, within_working_range
 from ocfn.trust import assess, edge_fraction
+from ocfn.veil import remove_veil, veil_from_metadata
 from ocfn.verify import distinct_matches
 
 __all__ = ["PipelineOptions", "DepthResult", "run_pipeline", "run_pipeline_rectified"]
@@ -99,6 +100,7 @@ class DepthResult:
     checks: dict = field(default_factory=dict)
     refined: np.ndarray | None = None
     plane_filled_fraction: float = 0.0
+    veil: dict | None = None
 
     def blind_columns(self) -> int:
         """How many columns on the left have no possible stereo match, px.
@@ -153,6 +155,7 @@ class DepthResult:
             "plane_fill": self.options.plane_fill,
             "plane_filled_fraction": self.plane_filled_fraction,
             "blind_columns_px": self.blind_columns(),
+            "veil": dict(self.veil) if self.veil else None,
             "depth_is_metric": self.depth_is_metric,
             "checks": dict(self.checks),
             "depth_mm": stats,
@@ -210,11 +213,17 @@ def run_pipeline(
         raise TypeError(f"calibration must be a Calibration, got {type(calibration).__name__}")
     start = time.perf_counter()
     grey = _grey(frame, "raw frame")
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    grey, veil_info = _without_veil(grey, calibration, options)
+    if veil_info.get("removed"):
+        timings["veil"] = time.perf_counter() - t
+    t = time.perf_counter()
     left_raw, right_raw = split_views(grey, calibration)
     rectifier = get_rectifier(calibration)
     left, right = rectifier.rectify(left_raw, right_raw)
-    rectify_s = time.perf_counter() - start
-    return _run(
+    timings["rectify"] = time.perf_counter() - t
+    result = _run(
         left,
         right,
         rectifier.geometry,
@@ -222,8 +231,24 @@ def run_pipeline(
         calibration,
         options,
         start,
-        {"rectify": rectify_s},
+        timings,
     )
+    result.veil = veil_info
+    return result
+
+
+def _without_veil(grey: np.ndarray, calibration: Calibration, options: PipelineOptions
+                  ) -> tuple[np.ndarray, dict]:
+    """The raw frame less its veil of unfocused light (:mod:`ocfn.veil`) when the calibration
+    describes one and :attr:`PipelineOptions.veil` is on, and what was done."""
+    veil = veil_from_metadata(calibration.metadata)
+    if veil is None:
+        return grey, {"removed": False, "reason": "the calibration has no metadata.veil"}
+    if not options.veil:
+        return grey, {"removed": False, "reason": "turned off (veil = false)", **veil.to_dict()}
+    rois = (calibration.left.roi, calibration.right.roi)
+    cleaned = remove_veil(grey, rois, veil)
+    return cleaned, {"removed": True, **veil.to_dict()}
 
 
 def run_pipeline_rectified(

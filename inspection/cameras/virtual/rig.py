@@ -95,10 +95,23 @@ class VirtualRig(CameraBase):
             meta = g.metadata()
             meta["created_by"] = "virtual rig (exact geometry, not fitted)"
             meta["bit_depth"] = self.sensor.bits  # 12-bit values, unshifted in uint16
+            meta["veil"] = self.design_veil()
             self._calibration = Calibration(raw_size=g.raw_size, pixel_pitch_mm=g.pixel_pitch_mm,
                                             left=views[0], right=views[1], R=g.R, T=g.T,
                                             metadata=meta)
         return self._calibration
+
+    def design_veil(self) -> dict:
+        """The veil of unfocused light as designed (``ocfn.veil``): focusing efficiency, the
+        halo disc's diameter on the sensor and the sensor's black level (its dark current adds
+        well under 1 DN). ``ocfn veil`` measures the same from a capture of the ``veil-target``
+        scene."""
+        g = self.geometry
+        return {"efficiency": float(optics.FOCUSING_EFFICIENCY),
+                "diameter_px": float(optics.halo_kernel_diameter_px(
+                    aperture_mm=g.aperture_mm, pixel_pitch_mm=g.pixel_pitch_mm)),
+                "black_level_dn": float(self.sensor.black_level_dn),
+                "measured_from": "design (virtual rig)"}
 
     def write_calibration(self, path: str | os.PathLike) -> Path:
         """Write :attr:`calibration` as JSON (atomically); returns the path."""

@@ -50,7 +50,7 @@ import numpy as np
 from inspection.errors import CameraError
 
 SCENE_NAMES = ("resolution-target", "cards", "inclined-sheet", "plaster-busts",
-               "calibration-board", "charuco-board")
+               "calibration-board", "charuco-board", "veil-target")
 _SHAPES = ("rectangle", "ellipsoid")
 _OBJECT_KEYS = ("name", "label", "shape", "center_mm", "size_mm", "radii_mm", "rotation_deg",
                 "texture", "stage")
