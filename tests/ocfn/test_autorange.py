@@ -191,10 +191,11 @@ def _shaded_pair(disparity_px: int = 100, size=(640, 480)):
     return to12(scene[:, :width]), to12(scene[:, disparity_px:disparity_px + width])
 
 
-@pytest.mark.xfail(strict=True, reason="open (issue 10): shading common to both views matches "
-                   "at d ~ 0 on the weakly textured surface and the band reaches down to 0; no "
-                   "method-derived coarse filter evaluated so far removes it without costing "
-                   "another scene its ground truth's range (docs/pipeline.md)")
+@pytest.mark.xfail(strict=True, reason="known limit: shading common to both views that the "
+                   "calibration does not describe matches at d ~ 0 on the weakly textured "
+                   "surface and the band reaches down to 0; no method-derived coarse filter "
+                   "evaluated removes it without costing another scene its ground truth's range "
+                   "(docs/pipeline.md)")
 def test_common_vignetting_does_not_pull_the_band_down_to_zero():
     left, right = _shaded_pair(100)
     found = find_search_range(left, right, rectified_geometry(_cal()), {})
