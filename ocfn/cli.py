@@ -134,6 +134,11 @@ def register(subparsers) -> None:
         help="fill each hole whose stereo all round it lies on one plane with that plane (parts "
         "made of planes; summary.json's plane_filled_fraction says how much; default off: the "
         "prior fills every hole)")
+    parser.add_argument(
+        "--no-veil", action="store_true",
+        help="keep the veil of unfocused light in a raw frame even when the calibration's "
+        "metadata.veil describes it (written by 'ocfn veil'; default: taken out before matching; "
+        "a rectified pair is always used as given)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an --out folder that 'ocfn depth' wrote before (never a "
                         "folder holding other files or an input)")
@@ -226,6 +231,7 @@ def run_depth(args: argparse.Namespace) -> int:
             refinement=RefineParams(on_reject=args.on_reject),
             bit_depth=args.bit_depth,
             plane_fill=args.plane_fill,
+            veil=not args.no_veil,
         )
     except ValueError as exc:
         raise OcfnError(str(exc)) from exc

@@ -275,7 +275,10 @@ def run_pipeline_rectified(
                 f"{name} view is {view.shape[1]}x{view.shape[0]} px but the calibration's view "
                 f"size is {geometry.size[0]}x{geometry.size[1]} px"
             )
-    return _run(left, right, geometry, np.eye(3), calibration, options, start, {"rectify": 0.0})
+    result = _run(left, right, geometry, np.eye(3), calibration, options, start,
+                  {"rectify": 0.0})
+    result.veil = {"removed": False, "reason": "a rectified pair is used as given"}
+    return result
 
 
 def _run(

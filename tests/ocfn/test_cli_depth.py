@@ -183,3 +183,25 @@ def test_plane_fill_is_off_by_default_and_says_how_much_it_filled(files, tmp_pat
     assert on["blind_columns_px"] >= 5
     stereo = np.isfinite(read_float_tiff(tmp_path / "on" / "stereo_depth.tiff"))
     np.testing.assert_array_equal(depths["on"][stereo], depths["off"][stereo])
+
+
+def test_a_calibrated_veil_is_taken_out_unless_no_veil(files, tmp_path):
+    folder, _ = files
+    data = json.loads((folder / "calibration.json").read_text())
+    data.setdefault("metadata", {})["veil"] = {"efficiency": 0.8, "diameter_px": 200.0,
+                                               "black_level_dn": 0.0}
+    (tmp_path / "veiled.json").write_text(json.dumps(data))
+    common = (folder / "frame.png", "--calib", tmp_path / "veiled.json", "--depth-range",
+              "220,320")
+    assert _run(*common, "--out", tmp_path / "removed") == 0
+    assert _run(*common, "--out", tmp_path / "kept", "--no-veil") == 0
+    removed = json.loads((tmp_path / "removed" / "summary.json").read_text())["veil"]
+    kept = json.loads((tmp_path / "kept" / "summary.json").read_text())["veil"]
+    assert removed == {"removed": True, "efficiency": 0.8, "diameter_px": 200.0,
+                       "black_level_dn": 0.0}
+    assert kept["removed"] is False and "veil = false" in kept["reason"]
+    assert _run("--left", folder / "left.png", "--right", folder / "right.png",
+                "--calib", tmp_path / "veiled.json", "--depth-range", "220,320",
+                "--out", tmp_path / "pair") == 0
+    pair = json.loads((tmp_path / "pair" / "summary.json").read_text())["veil"]
+    assert pair == {"removed": False, "reason": "a rectified pair is used as given"}
