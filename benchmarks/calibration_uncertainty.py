@@ -10,7 +10,11 @@ comes back with every seed and the spread leaves it out. Each set is calibrated 
 repetitions is printed beside the mean of the standard uncertainty each fit states in
 ``metadata.uncertainty`` (frame-clustered covariance) and beside the Gauss-Newton one recorded
 with it, with their ratios and the 95 % interval of the stated ratio from the spread's own
-sampling (χ² with repetitions − 1 degrees of freedom). The issue's bar: within a factor 1.5.
+sampling (χ² with repetitions − 1 degrees of freedom), and beside the **repeatability**, the σ
+of ``metadata.uncertainty.sensor_noise`` (the sensor noise alone, from a parametric bootstrap of
+the corners: :mod:`inspection.calibrate.noise`), which is what ``--jitter 0`` repetitions should
+scatter by. The issue's bar: within a factor 1.5. With ``--jitter 0`` each worker renders the
+fixed poses once and draws only the sensor noise per repetition.
 
     python benchmarks/calibration_uncertainty.py [--seeds 24] [--poses 16] [--jitter 0.5]
                                                  [--scene charuco-board] [--fit-k3] [--workers 2]
@@ -72,8 +76,12 @@ def jittered(scene, rng: np.random.Generator, jitter_mm: float):
     return replace(scene, poses=poses)
 
 
+#: the fixed poses' irradiance, rendered once per process (``--jitter 0``)
+_RENDERED: dict[tuple[str, int], list[np.ndarray]] = {}
+
+
 def one_repetition(scene: str, poses: int, seed: int, *, board, jitter_mm: float, fit_k3: bool
-                   ) -> tuple[dict, dict, dict]:
+                   ) -> tuple[dict, dict, dict, dict]:
     """One repetition: its own capture session (noise seed; poses moved when ``jitter_mm``)."""
     from inspection.calibrate import Layout, calibrate_stereo
     from inspection.cameras import VirtualRig
@@ -81,15 +89,20 @@ def one_repetition(scene: str, poses: int, seed: int, *, board, jitter_mm: float
     rig = VirtualRig(scene, seed=0)
     n = min(poses, len(rig.scene.poses))
     rng = np.random.default_rng(1000 + seed)
-    shown = VirtualRig(jittered(rig.scene, rng, jitter_mm), seed=0) if jitter_mm else rig
-    frames = [(f"pose{i:02d}", rig.sensor.expose(shown.render(frame_index=i)[0],
-                                                  exposure_ms=rig.exposure_ms, gain=rig.gain,
-                                                  rng=rng))
+    if jitter_mm:
+        shown = VirtualRig(jittered(rig.scene, rng, jitter_mm), seed=0)
+        light = [shown.render(frame_index=i)[0] for i in range(n)]
+    else:  # the same poses every time: only the sensor noise is drawn anew
+        light = _RENDERED.get((scene, n)) or [rig.render(frame_index=i)[0] for i in range(n)]
+        _RENDERED[(scene, n)] = light
+    frames = [(f"pose{i:02d}", rig.sensor.expose(light[i], exposure_ms=rig.exposure_ms,
+                                                  gain=rig.gain, rng=rng))
               for i in range(n)]
     fit = calibrate_stereo(frames, board=board, layout=Layout.from_calibration(rig.calibration),
                            fit_k3=fit_k3)
     u = fit.calibration.metadata["uncertainty"]
-    return quantities(fit.calibration), sigmas(u), sigmas(u["gauss_newton"])
+    return (quantities(fit.calibration), sigmas(u), sigmas(u["gauss_newton"]),
+            sigmas(u["sensor_noise"]))
 
 
 def ratio_interval(ratio: float, n: int, level: float = 0.95) -> tuple[float, float]:
@@ -127,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             reps = list(pool.map(run, range(args.seeds)))
     else:
         reps = [run(seed) for seed in range(args.seeds)]
-    values, recorded, gauss = (list(x) for x in zip(*reps, strict=True))
+    values, recorded, gauss, noise = (list(x) for x in zip(*reps, strict=True))
     from inspection.cameras import VirtualRig
 
     truth = quantities(VirtualRig(args.scene).calibration)
@@ -137,25 +150,29 @@ def main(argv: list[str] | None = None) -> int:
           f"{'fitted' if args.fit_k3 else 'fixed'}, {time.perf_counter() - t0:.0f} s\n")
     print("| quantity | rig (exact) | mean fitted | spread (std) | RMS error vs rig | σ stated "
           "(clustered) | σ / spread | 95 % interval | σ / RMS error | σ Gauss-Newton | GN / spread "
-          "|")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    inside = inside_gn = 0
+          "| σ sensor noise | noise / spread |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    inside = inside_gn = inside_noise = 0
     for key in values[0]:
         v = np.array([q[key] for q in values])
         s = np.array([q[key] for q in recorded])
         g = np.array([q[key] for q in gauss])
+        z = np.array([q[key] for q in noise])
         spread = float(v.std(ddof=1))
         ratio = float(s.mean()) / spread if spread > 0 else float("inf")
         ratio_gn = float(g.mean()) / spread if spread > 0 else float("inf")
+        ratio_noise = float(z.mean()) / spread if spread > 0 else float("inf")
         lo, hi = ratio_interval(ratio, n)
         rms_err = float(np.sqrt(np.mean((v - truth[key]) ** 2)))
         inside += 1 / 1.5 <= ratio <= 1.5
         inside_gn += 1 / 1.5 <= ratio_gn <= 1.5
+        inside_noise += 1 / 1.5 <= ratio_noise <= 1.5
         print(f"| {key} | {truth[key]:.6g} | {v.mean():.6g} | {spread:.3g} | {rms_err:.3g} | "
               f"{s.mean():.3g} | {ratio:.2f} | {lo:.2f}–{hi:.2f} | {s.mean() / rms_err:.2f} | "
-              f"{g.mean():.3g} | {ratio_gn:.2f} |")
+              f"{g.mean():.3g} | {ratio_gn:.2f} | {z.mean():.3g} | {ratio_noise:.2f} |")
     print(f"\nwithin a factor 1.5: clustered {inside} of {len(values[0])}, Gauss-Newton "
-          f"{inside_gn} of {len(values[0])} (the spread over {n} repetitions is itself "
+          f"{inside_gn} of {len(values[0])}, sensor noise (the repeatability) {inside_noise} of "
+          f"{len(values[0])} (the spread over {n} repetitions is itself "
           f"uncertain by about {100 / np.sqrt(2 * (n - 1)):.0f} % (1 σ))")
     return 0
 

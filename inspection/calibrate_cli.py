@@ -229,6 +229,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"fx left {cal.left.K[0, 0]:.2f} ± {u['left']['fx_px']:.2f} px, right "
           f"{cal.right.K[0, 0]:.2f} ± {u['right']['fx_px']:.2f} px; baseline "
           f"{cal.baseline_mm:.4f} ± {u['baseline_mm']:.4f} mm (standard uncertainties)")
+    if "sensor_noise" in u:
+        r = u["sensor_noise"]
+        print(f"repeatability (the sensor noise alone; same poses captured again): fx left "
+              f"± {r['left']['fx_px']:.2f} px, right ± {r['right']['fx_px']:.2f} px; baseline "
+              f"± {r['baseline_mm']:.4f} mm; corner noise {r['corner_noise_px']['left']:.4f} / "
+              f"{r['corner_noise_px']['right']:.4f} px")
     message = rms_gate(fit, args.max_rms_px, limit="--max-rms-px")
     if message is not None:
         if not args.force:

@@ -20,13 +20,23 @@ from inspection.calibrate.board import Board
 MIN_CHARUCO_CORNERS = 8
 
 
-def to_8bit(view: np.ndarray) -> np.ndarray:
-    """Stretch a 12/16-bit view to 8 bits between its 0.5 and 99.5 percentiles."""
+def stretch_limits(view: np.ndarray) -> tuple[float, float] | None:
+    """The values :func:`to_8bit` maps to 0 and 255 (the 0.5 and 99.5 percentiles of a grey
+    12/16-bit view); ``None`` for an 8-bit view, which is used as it is."""
+    if view.dtype == np.uint8:
+        return None
+    lo, hi = np.percentile(view[::4, ::4], (0.5, 99.5))
+    return float(lo), float(hi)
+
+
+def to_8bit(view: np.ndarray, limits: tuple[float, float] | None = None) -> np.ndarray:
+    """Stretch a 12/16-bit view to 8 bits between its 0.5 and 99.5 percentiles (or between the
+    ``limits`` given: a part of a view stretched as the whole view was)."""
     if view.ndim == 3:
         view = cv2.cvtColor(view, cv2.COLOR_BGR2GRAY)
     if view.dtype == np.uint8:
         return view
-    lo, hi = np.percentile(view[::4, ::4], (0.5, 99.5))
+    lo, hi = limits if limits is not None else stretch_limits(view)  # type: ignore[misc]
     scaled = (view.astype(np.float32) - lo) * (255.0 / max(hi - lo, 1.0))
     return np.clip(scaled, 0, 255).astype(np.uint8)
 
@@ -66,7 +76,18 @@ def detect_chessboard(img: np.ndarray, inner: tuple[int, int]) -> np.ndarray | N
         if not found or c is None:
             return None
         corners = c
-    corners = corners.reshape(-1, 1, 2).astype(np.float32)
+    return refine_chessboard(img, corners, inner)
+
+
+def refine_chessboard(img: np.ndarray, corners: np.ndarray, inner: tuple[int, int]
+                      ) -> np.ndarray:
+    """``cornerSubPix`` on every corner of a full grid (any order of its rows), in an 8-bit view.
+
+    The half-window is a third of the smallest corner spacing (2 to 25 px), so the window holds
+    the four squares around the corner and never a neighbouring corner. Returns (N, 1, 2)
+    float32; the input is not changed.
+    """
+    corners = np.array(corners, np.float32).reshape(-1, 1, 2)
     cols, rows = inner
     grid = corners.reshape(rows, cols, 2)
     spacing = min(float(np.linalg.norm(np.diff(grid, axis=1), axis=2).min()),

@@ -12,6 +12,7 @@ import numpy as np
 
 from inspection.calibrate.board import Board, Layout, as_board
 from inspection.calibrate.corners import ViewCorners, detect_view, match_views
+from inspection.calibrate.noise import DRAWS, corner_noise
 from inspection.calibrate.screening import pose_outliers, rms_outliers, split_frame
 from inspection.calibrate.uncertainty import stereo_uncertainty
 from inspection.errors import CameraError
@@ -72,7 +73,7 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
                      square_mm: float | None = None, layout: Layout, progress: bool = False,
                      metadata: dict[str, Any] | None = None,
                      detect: Callable[[np.ndarray, Board], ViewCorners | None] | None = None,
-                     fit_k3: bool = FIT_K3) -> CalibrationFit:
+                     fit_k3: bool = FIT_K3, noise_draws: int = DRAWS) -> CalibrationFit:
     """Calibrate both views and their relative pose from board frames.
 
     Parameters
@@ -94,6 +95,10 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
         The per-view detector (default :func:`detect_view`); tests pass a wrapped one.
     fit_k3 : bool
         Fit the third radial coefficient k3 too (default :data:`FIT_K3`); else it is held at 0.
+    noise_draws : int
+        Noise fields per view for the corners' sensor-noise variance
+        (:func:`inspection.calibrate.noise.corner_noise`), from which
+        ``metadata.uncertainty.sensor_noise`` states the repeatability; 0 leaves it out.
 
     Raises
     ------
@@ -109,6 +114,9 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
     obj_all = board.object_points()
     names: list[str] = []
     left_pts, right_pts, objs, ids_all = [], [], [], []
+    noise_var: list[tuple[np.ndarray, np.ndarray]] = []
+    pixel_models: list[tuple[Any, Any]] = []
+    rng = np.random.default_rng(0)
     failed: list[dict[str, str]] = []
     items = list(frames)
     for name, frame in tqdm(items, desc="corners", unit="frame", disable=not progress):
@@ -127,6 +135,11 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
             failed.append({"name": name, "reason": matched})
             continue
         left, right = matched
+        if noise_draws > 0:
+            (vl, ml), (vr, mr) = (corner_noise(v, c, board, draws=noise_draws, rng=rng)
+                                  for v, c in ((views[0], left), (views[1], right)))
+            noise_var.append((vl, vr))
+            pixel_models.append((ml, mr))
         names.append(name)
         ids_all.append(np.asarray(left.ids))
         objs.append(obj_all[left.ids])
@@ -179,9 +192,11 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
     used = [names[i] for i in keep]
     per_frame = [{"name": n, "left_rms_px": float(e[0]), "right_rms_px": float(e[1])}
                  for n, e in zip(used, errors, strict=True)]
-    uncertainty = stereo_uncertainty(o, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs, lsize,
-                                     ids=[ids_all[i] for i in keep], inner=board.inner,
-                                     fit_k3=fit_k3)
+    uncertainty = stereo_uncertainty(
+        o, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs, lsize, ids=[ids_all[i] for i in keep],
+        inner=board.inner, fit_k3=fit_k3,
+        corner_noise_var=[noise_var[i] for i in keep] if noise_var else None,
+        pixel_noise=[pixel_models[i] for i in keep] if pixel_models else None)
     meta: dict[str, Any] = {
         "created_by": "ocfn calibrate",
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z"),

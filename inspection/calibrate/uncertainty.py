@@ -110,8 +110,9 @@ def frame_clustered_covariance(J: np.ndarray, r: np.ndarray, frames: list[slice]
 
 def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
                        size: tuple[int, int], ids: list[np.ndarray] | None = None,
-                       inner: tuple[int, int] | None = None, fit_k3: bool = False
-                       ) -> dict[str, Any]:
+                       inner: tuple[int, int] | None = None, fit_k3: bool = False,
+                       corner_noise_var: list[tuple[np.ndarray, np.ndarray]] | None = None,
+                       pixel_noise: list[tuple[Any, Any]] | None = None) -> dict[str, Any]:
     """Standard uncertainties (k = 1) of the stereo fit's parameters.
 
     ``J`` is the central-difference Jacobian of the reprojection residuals at the optimum over
@@ -124,6 +125,16 @@ def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
     ``T``'s projected on its direction; the rectified focal length's (``P1[0, 0]`` of
     ``stereoRectify`` as :mod:`ocfn.rectify` calls it) by first-order propagation. A
     coefficient held fixed (k3 unless ``fit_k3``) has σ 0.
+
+    With ``corner_noise_var`` (per frame, the left and right view's (N, 2) variances of every
+    corner coordinate from the sensor noise alone, px²: :mod:`inspection.calibrate.noise`) the
+    block ``sensor_noise`` holds the covariance that noise alone puts on the parameters of this
+    unweighted fit, the sandwich ``A⁻¹ Jᵀ diag(v) J A⁻¹``: the **repeatability**, what
+    calibrations of the same poses captured again scatter by. The stated σ (the clustered
+    covariance) also hold the corners' errors fixed by the scene, which a re-captured board
+    does not repeat.
+    ``pixel_noise`` (per frame, each view's :class:`~inspection.calibrate.noise.PixelNoise`)
+    is recorded with it.
     """
     nd = _n_dist(fit_k3)
     nv = 4 + nd
@@ -184,6 +195,29 @@ def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
                 "rectified_focal_px": float(np.sqrt(max(grad @ cov[:ng, :ng] @ grad, 0.0)))}
 
     held = "" if fit_k3 else "; k3 fixed at 0"
+    extra: dict[str, Any] = {}
+    if corner_noise_var is not None and len(corner_noise_var) == len(objs):
+        v = np.concatenate([np.concatenate([np.asarray(vl, np.float64).ravel(),
+                                            np.asarray(vr, np.float64).ravel()])
+                            for vl, vr in corner_noise_var])
+        if v.size == r0.size and np.isfinite(v).all():
+            A_inv = np.linalg.pinv(J.T @ J)
+            cov_noise = A_inv @ (J.T @ (v[:, None] * J)) @ A_inv
+            per_view = [np.mean([np.mean(np.asarray(pair[k])) for pair in corner_noise_var])
+                        for k in (0, 1)]
+            extra["sensor_noise"] = {
+                "method": "the repeatability: A^-1 J^T diag(v) J A^-1, v each corner "
+                          "coordinate's variance from the sensor noise alone (a parametric "
+                          "bootstrap: the view's own pixel noise added again, the corners "
+                          "measured again)",
+                "corner_noise_px": {"left": float(np.sqrt(per_view[0])),
+                                    "right": float(np.sqrt(per_view[1]))},
+                **({"pixel_noise_dn2": {
+                    side: {"offset": float(np.median([p[k].offset_dn2 for p in pixel_noise])),
+                           "shot_per_dn": float(np.median([p[k].shot_dn for p in pixel_noise]))}
+                    for k, side in enumerate(("left", "right"))}} if pixel_noise else {}),
+                **summary(cov_noise),
+            }
     return {
         "method": "frame-clustered sandwich covariance of the joint stereo fit (CR2: "
                   "A^-1 sum_f J_f^T r~_f r~_f^T J_f A^-1, A = J^T J, J the central-difference "
@@ -196,4 +230,5 @@ def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
         "gauss_newton": {"method": "sigma^2 (J^T J)^-1, sigma^2 = SSR/(m-n) = "
                                    f"({np.sqrt(s2_fit):.4g} px)^2 (independent corners)",
                          **summary(cov_gn)},
+        **extra,
     }

@@ -51,8 +51,9 @@ def _repeated(n_reps, n_frames, noise_px, shared_px=0.0):
             pts = next(calls)
             return ViewCorners(pts, np.arange(board.n_corners), True)
 
+        # the corners are given, not found in an image: there is no image noise to bootstrap
         fit = calibrate_stereo([(f"f{i}", blank) for i in range(len(sets))], board=board,
-                               layout=layout, detect=detect)
+                               layout=layout, detect=detect, noise_draws=0)
         cal, u = fit.calibration, fit.calibration.metadata["uncertainty"]
         values.append([cal.baseline_mm, cal.left.K[0, 0], cal.right.K[0, 0], cal.left.K[0, 2],
                        cal.right.K[1, 2], cal.left.dist[0], cal.T[2], cal.T[1]])
