@@ -229,7 +229,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"fx left {cal.left.K[0, 0]:.2f} ± {u['left']['fx_px']:.2f} px, right "
           f"{cal.right.K[0, 0]:.2f} ± {u['right']['fx_px']:.2f} px; baseline "
           f"{cal.baseline_mm:.4f} ± {u['baseline_mm']:.4f} mm (standard uncertainties)")
-    if "sensor_noise" in u:
+    if "sensor_noise" in u and not u["sensor_noise"].get("measured", True):
+        print(f"repeatability: not measured: {u['sensor_noise']['reason']}")
+    elif "sensor_noise" in u:
         r = u["sensor_noise"]
         print(f"repeatability (the sensor noise alone; same poses captured again): fx left "
               f"± {r['left']['fx_px']:.2f} px, right ± {r['right']['fx_px']:.2f} px; baseline "

@@ -42,6 +42,11 @@ from inspection.calibrate.corners import ViewCorners, refine_chessboard, stretch
 #: noise fields drawn per view, at each of the two noise levels (module doc)
 DRAWS = 6
 
+#: below this pixel noise (DN, at the board's median level) the view holds no measurable sensor
+#: noise: less than its integer steps carry, as in lossy-compressed (JPEG) frames, whose
+#: compression removes the noise from flat areas
+MIN_PIXEL_NOISE_DN = 0.5
+
 _LAPLACE = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
 
 
@@ -138,8 +143,10 @@ def corner_noise(view: np.ndarray, found: ViewCorners, board: Board, *, draws: i
     are added to that part, which is stretched to 8 bits as the whole view was; the corners are
     measured again as they were found. Returns every corner's x and y variance over the draws,
     (N, 2), scaled by the view's extrapolation to no noise of its own (module doc; a corner
-    lost in every draw gets the mean of the others), with the noise model. Each entry is good to
-    about ``√(2 / (draws − 1))`` alone and far better summed over a fit's corners.
+    lost in every draw gets the mean of the others), with the noise model; all NaN when the
+    view's pixel noise is below :data:`MIN_PIXEL_NOISE_DN` (nothing to bootstrap from). Each
+    entry is good to about ``√(2 / (draws − 1))`` alone and far better summed over a fit's
+    corners.
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     img = np.asarray(view)
@@ -158,6 +165,8 @@ def corner_noise(view: np.ndarray, found: ViewCorners, board: Board, *, draws: i
         pts[:, 1].max() + margin)))
     part = img[y0:y1, x0:x1]
     model = pixel_noise(part)  # the board's own squares span the brightness that matters
+    if float(model.sigma(np.float32(np.median(part)))) < MIN_PIXEL_NOISE_DN:
+        return np.full((len(pts), 2), np.nan), model
     origin = np.array([x0, y0], np.float64)
     sigma = model.sigma(part)
     top = float(np.iinfo(img.dtype).max) if np.issubdtype(img.dtype, np.integer) else np.inf

@@ -200,12 +200,19 @@ def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
         v = np.concatenate([np.concatenate([np.asarray(vl, np.float64).ravel(),
                                             np.asarray(vr, np.float64).ravel()])
                             for vl, vr in corner_noise_var])
-        if v.size == r0.size and np.isfinite(v).all():
+        if v.size == r0.size and not np.isfinite(v).all():
+            extra["sensor_noise"] = {
+                "measured": False,
+                "reason": "the frames hold no measurable sensor noise (below 0.5 DN at the "
+                          "board's median level in some view: lossy-compressed frames lose it); "
+                          "the repeatability is not stated"}
+        elif v.size == r0.size:
             A_inv = np.linalg.pinv(J.T @ J)
             cov_noise = A_inv @ (J.T @ (v[:, None] * J)) @ A_inv
             per_view = [np.mean([np.mean(np.asarray(pair[k])) for pair in corner_noise_var])
                         for k in (0, 1)]
             extra["sensor_noise"] = {
+                "measured": True,
                 "method": "the repeatability: A^-1 J^T diag(v) J A^-1, v each corner "
                           "coordinate's variance from the sensor noise alone (a parametric "
                           "bootstrap: the view's own pixel noise added again, the corners "

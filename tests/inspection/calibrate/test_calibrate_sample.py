@@ -20,6 +20,11 @@ def test_opencv_stereo_sample_matches_the_reference_pipeline(opencv_sample):
     assert got["rms_px"] <= 1.1 * ref["rms_px"]
     for key in ("baseline", "left_fx", "left_fy", "right_fx", "right_fy"):
         assert got[key] == pytest.approx(ref[key], rel=0.01), key
+    # JPEG frames: the compression took the sensor noise out of the flat squares, so no
+    # repeatability is claimed from them (the stated uncertainties stand)
+    u = fit.calibration.metadata["uncertainty"]
+    assert u["sensor_noise"]["measured"] is False and "lossy" in u["sensor_noise"]["reason"]
+    assert u["baseline_mm"] > 0
 
 
 def test_opencv_stereo_sample_swapped_pairs_are_dropped_and_named(opencv_sample):
