@@ -165,7 +165,7 @@ def corner_noise(view: np.ndarray, found: ViewCorners, board: Board, *, draws: i
         pts[:, 1].max() + margin)))
     part = img[y0:y1, x0:x1]
     model = pixel_noise(part)  # the board's own squares span the brightness that matters
-    if float(model.sigma(np.float32(np.median(part)))) < MIN_PIXEL_NOISE_DN:
+    if float(model.sigma(np.array([np.median(part)]))[0]) < MIN_PIXEL_NOISE_DN:
         return np.full((len(pts), 2), np.nan), model
     origin = np.array([x0, y0], np.float64)
     sigma = model.sigma(part)
