@@ -31,6 +31,7 @@ comes the covariance the sensor noise alone puts on the parameters.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -179,7 +180,8 @@ def corner_noise(view: np.ndarray, found: ViewCorners, board: Board, *, draws: i
         """Each corner coordinate's variance over ``draws`` noise fields added to ``base``."""
         pts = np.stack([_remeasure(to_8bit(noisy(base), limits), found, board, origin)
                         for _ in range(max(2, draws))])
-        with np.errstate(invalid="ignore"):
+        with warnings.catch_warnings():  # a corner seen in fewer than two draws: NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
             return np.nanvar(pts, axis=0, ddof=1)
 
     once = part.astype(np.float32)
