@@ -20,13 +20,14 @@ needs the noise part alone, and the residuals cannot split it off. It is measure
    larger than a clean view's would be (measured on the rig: 1.22–1.26× in variance, since the
    ``cornerSubPix`` equations weigh every pixel's gradient, noise included). The same is
    measured on the view with one more noise field in it (twice the noise), and the pooled
-   variance extrapolated linearly back to no noise of its own, ``2 V₁ − V₂`` (the rig: 1.04–1.16×
-   the spread of real repeated captures; the extrapolation factor ``2 − V₂/V₁`` is held in
-   [0.5, 1]).
+   variance extrapolated linearly back to no noise of its own, ``2 V₁ − V₂`` (the rig: 0.86–1.16×
+   the spread of real repeated captures of one pose; the extrapolation factor ``2 − V₂/V₁`` is
+   held in [0.5, 1]).
 
-The mean squared shift of each corner coordinate estimates its noise variance; with them in the
-middle of the fit's sandwich, ``A⁻¹ Jᵀ diag(v) J A⁻¹`` (``A = JᵀJ``: the fit is unweighted),
-comes the covariance the sensor noise alone puts on the parameters.
+The corner coordinates' variances so found go into the middle of the fit's sandwich,
+``A⁻¹ Jᵀ diag(v) J A⁻¹`` (``A = JᵀJ``: the fit is unweighted), which gives the covariance the
+sensor noise alone puts on the parameters
+(:func:`inspection.calibrate.uncertainty.stereo_uncertainty`).
 """
 
 from __future__ import annotations
