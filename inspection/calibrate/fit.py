@@ -114,9 +114,7 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
     obj_all = board.object_points()
     names: list[str] = []
     left_pts, right_pts, objs, ids_all = [], [], [], []
-    noise_var: list[tuple[np.ndarray, np.ndarray]] = []
-    pixel_models: list[tuple[Any, Any]] = []
-    rng = np.random.default_rng(0)
+    found: list[tuple[Any, tuple[ViewCorners, ViewCorners]]] = []  # (frame, matched corners)
     failed: list[dict[str, str]] = []
     items = list(frames)
     for name, frame in tqdm(items, desc="corners", unit="frame", disable=not progress):
@@ -135,11 +133,7 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
             failed.append({"name": name, "reason": matched})
             continue
         left, right = matched
-        if noise_draws > 0:
-            (vl, ml), (vr, mr) = (corner_noise(v, c, board, draws=noise_draws, rng=rng)
-                                  for v, c in ((views[0], left), (views[1], right)))
-            noise_var.append((vl, vr))
-            pixel_models.append((ml, mr))
+        found.append((frame, matched))
         names.append(name)
         ids_all.append(np.asarray(left.ids))
         objs.append(obj_all[left.ids])
@@ -192,11 +186,21 @@ def calibrate_stereo(frames: Iterable[tuple[str, Any]], *, board: Board | tuple[
     used = [names[i] for i in keep]
     per_frame = [{"name": n, "left_rms_px": float(e[0]), "right_rms_px": float(e[1])}
                  for n, e in zip(used, errors, strict=True)]
+    noise_var, pixel_models = None, None
+    if noise_draws > 0:  # the sensor-noise part of the corners, on the frames that were kept
+        rng = np.random.default_rng(0)
+        noise_var, pixel_models = [], []
+        for i in keep:
+            frame, corners = found[i]
+            views = split_frame(frame, layout)
+            assert not isinstance(views, str), "these views were cut out once already"
+            (vl, ml), (vr, mr) = (corner_noise(v, c, board, draws=noise_draws, rng=rng)
+                                  for v, c in zip(views, corners, strict=True))
+            noise_var.append((vl, vr))
+            pixel_models.append((ml, mr))
     uncertainty = stereo_uncertainty(
         o, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs, lsize, ids=[ids_all[i] for i in keep],
-        inner=board.inner, fit_k3=fit_k3,
-        corner_noise_var=[noise_var[i] for i in keep] if noise_var else None,
-        pixel_noise=[pixel_models[i] for i in keep] if pixel_models else None)
+        inner=board.inner, fit_k3=fit_k3, corner_noise_var=noise_var, pixel_noise=pixel_models)
     meta: dict[str, Any] = {
         "created_by": "ocfn calibrate",
         "created_utc": datetime.now(UTC).isoformat(timespec="seconds").replace("+00:00", "Z"),

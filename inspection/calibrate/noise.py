@@ -40,6 +40,7 @@ import numpy as np
 
 from inspection.calibrate.board import Board
 from inspection.calibrate.corners import ViewCorners, refine_chessboard, stretch_limits, to_8bit
+from ocfn.image import grey
 
 #: noise fields drawn per view, at each of the two noise levels (module doc)
 DRAWS = 6
@@ -79,10 +80,7 @@ def pixel_noise(view: np.ndarray, *, bins: int = 16) -> PixelNoise:
     σ²; a line through the bins (least squares weighted by their counts, ``b ≥ 0``, positive
     over the bins' range; else the bins' mean) is the model.
     """
-    grey = np.asarray(view)
-    if grey.ndim == 3:
-        grey = cv2.cvtColor(grey, cv2.COLOR_BGR2GRAY)
-    img = grey.astype(np.float32)
+    img = grey(np.asarray(view), name="view").astype(np.float32)
     lap = cv2.filter2D(img, -1, _LAPLACE, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
     # smoothed enough that the selection of flat pixels hardly depends on their own noise
     # (selecting on a noisy gradient keeps the pixels whose noise happens to be small)
@@ -151,9 +149,7 @@ def corner_noise(view: np.ndarray, found: ViewCorners, board: Board, *, draws: i
     corners.
     """
     rng = rng if rng is not None else np.random.default_rng(0)
-    img = np.asarray(view)
-    if img.ndim == 3:
-        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    img = grey(np.asarray(view), name="view")
     limits = stretch_limits(img)
     pts = found.points.reshape(-1, 2)
     if len(pts) >= 2:

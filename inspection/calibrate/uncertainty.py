@@ -14,6 +14,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from inspection.calibrate.noise import MIN_PIXEL_NOISE_DN
+
 _VIEW_NAMES = ("fx_px", "fy_px", "cx_px", "cy_px")
 
 
@@ -85,8 +87,8 @@ def corner_noise_variance(r: np.ndarray, ids: list[np.ndarray], inner: tuple[int
     return float(np.mean(np.square(out)) / 6.0)
 
 
-def frame_clustered_covariance(J: np.ndarray, r: np.ndarray, frames: list[slice]
-                               ) -> np.ndarray:
+def frame_clustered_covariance(J: np.ndarray, r: np.ndarray, frames: list[slice],
+                               A_inv: np.ndarray | None = None) -> np.ndarray:
     """Sandwich covariance of a least-squares fit, clustered by frame (Bell-McCaffrey CR2).
 
     ``A⁻¹ (Σ_f J_fᵀ r̃_f r̃_fᵀ J_f) A⁻¹`` with ``A = JᵀJ``, ``J_f``, ``r_f`` frame ``f``'s rows
@@ -95,9 +97,11 @@ def frame_clustered_covariance(J: np.ndarray, r: np.ndarray, frames: list[slice]
     the frames independent and nothing about the corners within a frame: correlated corner
     errors are counted as they are (positively correlated ones raise σ, anti-correlated ones
     lower it); with independent corner noise it agrees with the Gauss-Newton ``σ² A⁻¹``. Its own
-    relative uncertainty is about ``1/√(2 (frames − 1))``.
+    relative uncertainty is about ``1/√(2 (frames − 1))``. ``A_inv``: ``(JᵀJ)⁻¹`` when the caller
+    has it already.
     """
-    A_inv = np.linalg.pinv(J.T @ J)
+    if A_inv is None:
+        A_inv = np.linalg.pinv(J.T @ J)
     meat = np.zeros_like(A_inv)
     for rows in frames:
         Jf, rf = J[rows], r[rows]
@@ -164,8 +168,9 @@ def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
     s2_fit = float(r0 @ r0) / dof
     s2_white = (corner_noise_variance(r0, ids, inner) if ids is not None and inner is not None
                 else float("nan"))
-    cov_gn = s2_fit * np.linalg.pinv(J.T @ J)
-    cov_cl = frame_clustered_covariance(J, r0, frames)
+    A_inv = np.linalg.pinv(J.T @ J)
+    cov_gn = s2_fit * A_inv
+    cov_cl = frame_clustered_covariance(J, r0, frames, A_inv)
     # stereoRectify's focal is only smooth on steps well above its internal precision
     lens = [1e-4, 1e-4, 1e-5, 1e-5, 1e-5][:nd]
     rect_steps = [1e-4 * p0[0], 1e-4 * p0[1], 0.05, 0.05, *lens,
@@ -203,11 +208,10 @@ def stereo_uncertainty(objs, lp, rp, Kl, dl, Kr, dr, R, T, rvecs, tvecs,
         if v.size == r0.size and not np.isfinite(v).all():
             extra["sensor_noise"] = {
                 "measured": False,
-                "reason": "the frames hold no measurable sensor noise (below 0.5 DN at the "
-                          "board's median level in some view: lossy-compressed frames lose it); "
-                          "the repeatability is not stated"}
+                "reason": "the frames hold no measurable sensor noise (below "
+                          f"{MIN_PIXEL_NOISE_DN:g} DN at the board's median level in some view: "
+                          "lossy-compressed frames lose it); the repeatability is not stated"}
         elif v.size == r0.size:
-            A_inv = np.linalg.pinv(J.T @ J)
             cov_noise = A_inv @ (J.T @ (v[:, None] * J)) @ A_inv
             per_view = [np.mean([np.mean(np.asarray(pair[k])) for pair in corner_noise_var])
                         for k in (0, 1)]
