@@ -12,6 +12,7 @@ never changed, and an existing OUT is refused unless ``--overwrite``.
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 __all__ = ["register", "run_veil"]
@@ -39,7 +40,7 @@ def register(subparsers) -> None:
 
 def run_veil(args: argparse.Namespace) -> int:
     """Handler of ``ocfn veil``; 0 when the calibration is written."""
-    from ocfn.calibration import Calibration, load_calibration, save_calibration
+    from ocfn.calibration import load_calibration, save_calibration
     from ocfn.errors import CalibrationError
     from ocfn.io import read_frame
     from ocfn.veil import measure_veil
@@ -61,10 +62,7 @@ def run_veil(args: argparse.Namespace) -> int:
     print(f"focusing efficiency {100 * v.efficiency:.2f} %, veil diameter {v.diameter_px:.1f} "
           f"px, black level {v.black_level_dn:.2f} DN; target {fit.target_dn:.0f} DN above "
           f"black, model residual {fit.rms_dn:.3f} DN RMS on {fit.dark_cells} dark cells")
-    meta = dict(cal.metadata)
-    meta["veil"] = fit.metadata(source=Path(args.frame).name)
-    data = cal.to_dict()
-    data["metadata"] = meta
-    written = save_calibration(Calibration.from_dict(data, source=str(args.calib)), out)
+    meta = {**cal.metadata, "veil": fit.metadata(source=Path(args.frame).name)}
+    written = save_calibration(replace(cal, metadata=meta), out)
     print(f"wrote {written}")
     return 0

@@ -4,6 +4,7 @@ the calibration, applied by the pipeline and by ``ocfn veil``."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -104,9 +105,7 @@ def test_a_malformed_veil_entry_names_the_key(entry, message):
 
 
 def _with_veil(cal: Calibration, veil: Veil) -> Calibration:
-    data = cal.to_dict()
-    data["metadata"] = {**data.get("metadata", {}), "veil": veil.to_dict()}
-    return Calibration.from_dict(data)
+    return replace(cal, metadata={**cal.metadata, "veil": veil.to_dict()})
 
 
 def test_the_pipeline_takes_the_calibrated_veil_out_before_matching(scene):
