@@ -17,6 +17,7 @@ from inspection.calibrate import (
     parse_board,
 )
 from inspection.errors import CameraError
+from tests.helpers.chessboard import INNER, homography_chessboard
 
 
 def test_corners_keep_the_board_s_physical_order(board_frames):
@@ -52,24 +53,12 @@ def test_corners_as_accurate_as_opencv_reference():
     noisy: the product's corners are at least as accurate as findChessboardCorners +
     cornerSubPix 11x11 (OpenCV's reference pipeline)."""
     rng = np.random.default_rng(5)
-    inner, sq, ss = (9, 6), 40.0, 8  # squares of 40 board units, 8x supersampling
-    cols, rows = inner[0] + 1, inner[1] + 1
-    H = np.array([[0.95, 0.12, 70.3], [-0.08, 0.9, 60.7], [2.0e-4, 1.5e-4, 1.0]])
-    h_img, w_img = 420, 560
-    ys, xs = np.mgrid[0:h_img * ss, 0:w_img * ss]
-    pix = np.stack([(xs + 0.5) / ss - 0.5, (ys + 0.5) / ss - 0.5, np.ones_like(xs, float)], -1)
-    board = pix @ np.linalg.inv(H).T
-    bx, by = board[..., 0] / board[..., 2] / sq + 1, board[..., 1] / board[..., 2] / sq + 1
-    inside = (bx >= 0) & (bx < cols) & (by >= 0) & (by < rows)
-    dark = inside & ((np.floor(bx) + np.floor(by)) % 2 == 0)
-    big = np.where(dark, 30.0, 210.0)
-    big = np.where(~inside & ((bx < -0.6) | (bx > cols + 0.6) | (by < -0.6) | (by > rows + 0.6)),
-                   90.0, big)
-    img = big.reshape(h_img, ss, w_img, ss).mean(axis=(1, 3))
+    inner = INNER
+    # squares of 40 board units, 8x supersampling, a light margin of 0.6 squares round the board
+    img, truth = homography_chessboard(supersample=8, dark=30.0, light=210.0, surround=90.0,
+                                       margin_squares=0.6)
     img = cv2.GaussianBlur(img, (0, 0), 1.2) + rng.normal(0, 2.0, img.shape)
     img = np.clip(img, 0, 255).astype(np.uint8)
-    grid = np.mgrid[0:inner[0], 0:inner[1]].T.reshape(-1, 2) * sq
-    truth = cv2.perspectiveTransform(grid.reshape(-1, 1, 2).astype(np.float64), H).reshape(-1, 2)
 
     def error(c):  # RMS distance to the true corners, either listing order
         c = c.reshape(-1, 2)

@@ -9,25 +9,13 @@ import pytest
 
 from inspection.calibrate import Layout, calibrate_stereo, detect_view, make_board
 from inspection.calibrate.noise import PixelNoise, corner_noise, pixel_noise
-
-INNER = (9, 6)
+from tests.helpers.chessboard import homography_chessboard
 
 
 def _board_light(shape=(420, 560)) -> np.ndarray:
     """A noise-free 12-bit-scale chessboard (9 x 6 inner corners) seen through a homography."""
-    sq, ss = 40.0, 4
-    cols, rows = INNER[0] + 1, INNER[1] + 1
-    H = np.array([[0.95, 0.12, 70.3], [-0.08, 0.9, 60.7], [2.0e-4, 1.5e-4, 1.0]])
-    h_img, w_img = shape
-    ys, xs = np.mgrid[0:h_img * ss, 0:w_img * ss]
-    pix = np.stack([(xs + 0.5) / ss - 0.5, (ys + 0.5) / ss - 0.5, np.ones_like(xs, float)], -1)
-    board = pix @ np.linalg.inv(H).T
-    bx, by = board[..., 0] / board[..., 2] / sq + 1, board[..., 1] / board[..., 2] / sq + 1
-    inside = (bx >= 0) & (bx < cols) & (by >= 0) & (by < rows)
-    dark = inside & ((np.floor(bx) + np.floor(by)) % 2 == 0)
-    big = np.where(dark, 300.0, 2600.0)
-    big = np.where(~inside, 1200.0, big)
-    img = big.reshape(h_img, ss, w_img, ss).mean(axis=(1, 3))
+    img, _ = homography_chessboard(shape, supersample=4, dark=300.0, light=2600.0,
+                                   surround=1200.0)
     return cv2.GaussianBlur(img, (0, 0), 1.3).astype(np.float32)
 
 
