@@ -33,11 +33,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from subpixel_bias import render_slanted  # noqa: E402
+from subpixel_bias import slanted_case  # noqa: E402
 
 from ocfn.refine import RefineParams, refine_disparity  # noqa: E402
 from ocfn.refine.prefilter import prefilter  # noqa: E402
-from ocfn.stereo import DisparityRange, compute_disparity  # noqa: E402
 
 
 def _to_left(u: np.ndarray, v: np.ndarray, g: float, axis: str) -> tuple[np.ndarray, np.ndarray]:
@@ -79,15 +78,8 @@ def main() -> int:
                 continue
             rows: dict[str, list[tuple[float, float, float]]] = {"alike": [], "warped": []}
             for frac in fracs:
-                left, right, truth = render_slanted(n, n, 82.0 + frac, slope, axis,
-                                                    noise_pct=0.5, seed=int(frac * 10) + 7)
-                lo = int(np.floor(truth.min())) - 4
-                num = 16 * int(np.ceil((truth.max() + 4 - lo + 1) / 16))
-                sgbm = compute_disparity(left, right, DisparityRange(lo, num))
-                xs = np.arange(n)[None, :]
-                core = (xs - truth >= 12) & (xs >= lo + num) & (xs < n - 24)
-                core[:24] = core[-24:] = False
-                core[:, :24] = False
+                left, right, truth, _, sgbm, core = slanted_case(n, frac, slope, axis, 0.5,
+                                                                 seed=int(frac * 10) + 7)
                 answers = {
                     "alike": refine_disparity(left, right, sgbm, params),
                     "warped": refine_disparity(prefilter(left),

@@ -109,6 +109,23 @@ def render_slanted(h: int, w: int, disparity: float, slope: float, axis: str, *,
     return out[0], out[1], truth.astype(np.float32) + np.zeros((h, w), np.float32)
 
 
+def slanted_case(n: int, frac: float, slope: float, axis: str, noise: float, *, seed: int):
+    """One slanted plane at 82 + ``frac`` px (:func:`render_slanted`, n × n views): the views, the
+    true disparity, SGBM's search and start, and the interior scored (where the match lies in
+    the right view, right of the columns where SGBM's search leaves the image)."""
+    left, right, truth = render_slanted(n, n, 82.0 + frac, slope, axis, noise_pct=noise,
+                                        seed=seed)
+    lo = int(np.floor(truth.min())) - 4
+    num = 16 * int(np.ceil((truth.max() + 4 - lo + 1) / 16))
+    search = DisparityRange(lo, num)
+    sgbm = compute_disparity(left, right, search)
+    xs = np.arange(n)[None, :]
+    core = (xs - truth >= 12) & (xs >= lo + num) & (xs < n - 24)
+    core[:24] = core[-24:] = False
+    core[:, :24] = False
+    return left, right, truth, search, sgbm, core
+
+
 def slanted_table(size: int, seeds: int, noise: float, params: RefineParams) -> None:
     """Per slope and axis: the largest |mean error| over the fractions and the density, from
     SGBM's start and with the stretched start of :mod:`ocfn.refine.slant_start`."""
@@ -130,21 +147,10 @@ def slanted_table(size: int, seeds: int, noise: float, params: RefineParams) -> 
                 raw_e: list[float] = []
                 errs: dict[str, list[float]] = {"sgbm": [], "slant": []}
                 for seed in range(seeds):
-                    left, right, truth = render_slanted(
-                        n, n, 82.0 + frac, slope, axis, noise_pct=noise,
-                        seed=1000 * seed + int(frac * 10) + 7)
-                    lo = int(np.floor(truth.min())) - 4
-                    num = 16 * int(np.ceil((truth.max() + 4 - lo + 1) / 16))
-                    search = DisparityRange(lo, num)
-                    sgbm = compute_disparity(left, right, search)
+                    left, right, truth, search, sgbm, core = slanted_case(
+                        n, frac, slope, axis, noise, seed=1000 * seed + int(frac * 10) + 7)
                     answers = {"sgbm": refine_disparity(left, right, sgbm, params),
                                "slant": refine_with_slant_start(left, right, sgbm, search, params)}
-                    # the interior whose match lies in the right view, right of the columns
-                    # where SGBM's search leaves the image (x < lo + num)
-                    xs = np.arange(n)[None, :]
-                    core = (xs - truth >= 12) & (xs >= lo + num) & (xs < n - 24)
-                    core[:24] = core[-24:] = False
-                    core[:, :24] = False
                     raw_e.append(float(np.nanmean((sgbm - truth)[core])))
                     for key, refined in answers.items():
                         err = (refined - truth)[core]
