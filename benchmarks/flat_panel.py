@@ -21,6 +21,7 @@ Run: ``.venv/bin/python benchmarks/flat_panel.py [--window 9] [--seeds 1 2]``
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
 from pathlib import Path
 
@@ -34,13 +35,18 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs=2, default=(1, 2))
     ap.add_argument("--window", type=int, default=None, help="refinement window (default: its own)")
+    ap.add_argument("--refine", action="append", default=[], metavar="NAME=VALUE",
+                    help="another RefineParams setting (a Python literal; repeatable), e.g. "
+                         "warp_step=None")
     args = ap.parse_args(argv)
     from inspection.cameras import VirtualRig
     from ocfn.measure import fit_plane
     from ocfn.pipeline import PipelineOptions, run_pipeline
     from ocfn.refine import RefineParams
 
-    refinement = RefineParams() if args.window is None else RefineParams(window=args.window)
+    settings = dict(item.split("=", 1) for item in args.refine)
+    refinement = RefineParams(**{k: ast.literal_eval(v) for k, v in settings.items()},
+                              **({} if args.window is None else {"window": args.window}))
     options = PipelineOptions(depth_range_mm=(180.0, 250.0), refinement=refinement)
     errors, fits, last = [], [], None
     for seed in args.seeds:

@@ -22,7 +22,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-__all__ = ["BASIS", "POLE", "PREFILTER", "coefficients", "coefficients_into", "evaluate",
+__all__ = ["BASIS", "POLE", "PREFILTER", "REACH", "coefficients", "coefficients_into", "evaluate",
            "prefiltered", "row_coordinates"]
 
 #: pole of the cubic B-spline's prefilter
@@ -38,6 +38,8 @@ def _prefilter_kernel() -> np.ndarray:
 
 #: the prefilter as a (1, 25) float32 FIR kernel along x (sums to one)
 PREFILTER = _prefilter_kernel()
+#: columns from a sub-image's side beyond which its coefficients are the whole image's
+REACH = _TAPS + 2
 #: polynomial coefficients a0..a3 on [n, n+1] from the spline coefficients c[n-1..n+2]
 BASIS = np.array([[1, 4, 1, 0], [-3, 0, 3, 0], [3, -6, 3, 0], [-1, 3, -3, 1]],
                  dtype=np.float32) / 6.0

@@ -319,7 +319,8 @@ def _run(
               views is not None)
     refined = np.zeros(disparity.shape, bool)
     if options.refine:
-        disparity, refined = (refine_with_mask(*views, disparity, refinement, prefiltered=True)
+        disparity, refined = (refine_with_mask(*views, disparity, refinement, prefiltered=True,
+                                               raw_right=right)
                               if views is not None
                               else refine_with_mask(left, right, disparity, refinement))
     t = lap("refine", t)

@@ -23,7 +23,8 @@ functions, in its dense form: a slanted or gently curved surface is refined, not
 plane gives the centre value, in every Gauss-Newton pass, where the window's start disparities
 spread about their mean by more than ``plane_spread`` (elsewhere the constant fit does: on a
 fronto-parallel textured plane the two extra unknowns only add texture-correlated error; on a
-slant the constant fit is off by the slope times the weights' centroid); ``model="constant"``
+slant the constant fit is off by the slope times the weights' centroid), and after the first
+pass also where the first pass's estimates slope by more than ``plane_slope``; ``model="constant"``
 is the zero-order window of earlier versions everywhere. On a slant along x the right view is
 foreshortened (``R'(x - d) = L'(x) / (1 - ∂d/∂x)`` at the match): where the plane is fitted,
 the next pass's symmetric gradient takes the left view's gradient times ``1 / (1 - ∂d/∂x)``.
@@ -38,6 +39,10 @@ Three choices keep it unbiased, each measured in ``benchmarks/subpixel_bias.py``
 * **The same pre-filter on both views**: a light Gaussian blur (sigma 1 px) that removes the
   frequencies interpolation handles worst and makes noise bias small, then subtraction of a local
   mean (15 px box) so a gain/offset difference between the two lenses does not bias the fit.
+  On a slant the right view's kernels follow the warp between the views (a filter applied
+  alike does not commute with it): after the first pass, pixels whose slope (binned to
+  ``warp_step``) reaches ``warp_from`` are refined on a right view pre-filtered with their
+  bin's warped kernels (:func:`~ocfn.refine.prefilter.warped_prefilter`).
 * **Left-anchored, one-sided warping**: the left view is never resampled, so each disparity
   belongs to its own left pixel even on steep slopes.
 

@@ -18,11 +18,19 @@ import numpy as np
 
 from ocfn import bspline
 from ocfn.errors import FrameError
+from ocfn.image import grey
 from ocfn.pool import halo, scratch, shared_pool, strips
-from ocfn.refine.edges import evaluate_at, plane_needed, shifted_windows, start_spread
+from ocfn.refine.edges import (
+    coarse_slopes,
+    evaluate_at,
+    plane_needed,
+    shifted_windows,
+    start_spread,
+    upsample,
+)
 from ocfn.refine.moments import WindowMoments, compact_plane, solve_plane, window_sum
 from ocfn.refine.params import RefineParams
-from ocfn.refine.prefilter import prepare
+from ocfn.refine.prefilter import prepare, warped_kernels, warped_prefilter
 
 __all__ = ["refine_disparity", "refine_with_mask"]
 
@@ -35,15 +43,21 @@ _COMPACT = True  # the affine model's plane only where it is used (False: on eve
 _DERIV = np.array([[-0.5, 0, 0.5]], np.float32)  # (c[n+1] - c[n-1]) / 2
 _MAX_SLOPE = 0.8  # the largest |∂d/∂x| the symmetric gradient's stretch follows, px/px
 _DEFAULTS = RefineParams()
+# the first pass's slopes: fitted over 3 windows on 3 × 3 px block means, where the fit's
+# residual (std) is at most 0.25 px (a depth edge in the window tilts the plane and leaves more)
+_SLOPE_BLOCK = 3
+_SLOPE_FIT_PX = 0.25
 
 
 class _Refinement:
     """One run of :func:`refine_disparity`: its inputs, buffers and steps (module docstring)."""
 
     def __init__(self, L: np.ndarray, R: np.ndarray, disparity: np.ndarray,
-                 params: RefineParams) -> None:
+                 params: RefineParams, raw_right: np.ndarray | None = None) -> None:
         h, w = L.shape
         self.L, self.R, self.disparity, self.params = L, R, disparity, params
+        # the right view before its pre-filter, for the pre-filters that follow a slant
+        self.raw_right = raw_right
         self.h, self.w = h, w
         self.valid = np.isfinite(disparity)
         self.pool = shared_pool()
@@ -85,6 +99,13 @@ class _Refinement:
         self.threshold = 0.0
         self.busy: list[bool] = []
         self.sloped: list[bool] = []  # per strip: a refined window there needs a plane
+        # slope bins (warp_step): per pixel the bin whose warped pre-filter its residual uses
+        # (-1: the right view pre-filtered alike), per bin its rows and spline coefficients
+        self.bin: np.ndarray | None = None
+        # per bin: its first row, the right view's first column its spline holds, the left
+        # columns its pixels span and the spline's coefficients
+        self.warped: list[tuple[int, int, int, int, list[np.ndarray]]] = []
+        self.strip_bins: list[list[int]] = [[] for _ in self.strips]
         self.xs1 = np.arange(-1, w - 1, dtype=np.float32)[None, :]
         self.ys = bspline.row_coordinates(h, w)
 
@@ -173,6 +194,19 @@ class _Refinement:
         ins &= self.active[r0:r1]
         value, g2 = bspline.evaluate(self.coeffs, n, f, self.ys[r0:r1],
                                      out=[scratch(f"t-a{j}", shape) for j in range(5)])
+        if self.strip_bins[index]:
+            assert self.bin is not None
+            for code in self.strip_bins[index]:
+                lo, c0, x0, x1, coeffs = self.warped[code]
+                part = (slice(None), slice(x0, x1))
+                sub = (r1 - r0, x1 - x0)
+                rows = np.subtract(self.ys[r0:r1, x0:x1], np.float32(lo), out=scratch("t-r", sub))
+                taps = np.subtract(n[part], np.float32(c0), out=scratch("t-c", sub))
+                v, g = bspline.evaluate(coeffs, taps, np.ascontiguousarray(f[part]), rows,
+                                        out=[scratch(f"t-b{j}", sub) for j in range(5)])
+                sel = np.equal(self.bin[r0:r1, x0:x1], code, out=scratch("t-sel", sub, bool))
+                np.copyto(value[part], v, where=sel)
+                np.copyto(g2[part], g, where=sel)
         # residual 2r = 2 (L - R(x - d)) and gradient g2 = L' / (1 - ∂d/∂x) + R'(x - d) = 2g:
         # on a slant along x the right view is foreshortened, R'(x - d) = L'(x) / (1 - ∂d/∂x)
         # at the match, and the plain mean L' + R' would under-estimate the Jacobian R'
@@ -284,12 +318,123 @@ class _Refinement:
                 list(self.pool.map(self.weigh, self.indices))
         return max(self.pool.map(self.update, self.indices, [last] * len(self.strips)))
 
+    def after_first_pass(self) -> bool:
+        """The first pass's slopes: the planes they call for and the right views they need.
+
+        The slopes of the least-squares plane through each window's first-pass estimates
+        (:func:`~ocfn.refine.edges.window_slopes`; far less noisy than SGBM's start, whose
+        errors are correlated over its block) decide two things from the next pass on:
+
+        * a window sloped by more than ``plane_slope`` px/px takes the plane whatever its
+          start's spread (at ~0.1 px/px that spread sits at ``plane_spread``, and at the edge
+          of the start, where the window's valid pixels' centroid lies off its centre, the
+          constant fit is off by the slope times that offset);
+        * a pixel fitted with a plane whose slope rounds, to ``warp_step`` px/px, to a bin
+          other than (0, 0) has its residual taken on the right view pre-filtered with the
+          kernels of its bin's warp (:func:`~ocfn.refine.prefilter.warped_prefilter`),
+          filtered on the rows the bin covers only.
+
+        Returns whether anything changed.
+        """
+        params = self.params
+        if not (self.affine and self.planar is not None and self.edge is not None
+                and (params.plane_slope is not None or params.warp_step is not None)):
+            return False
+        h, w = self.h, self.w
+        # the estimates that moved less than max_change (one clipped has not converged)
+        good = np.abs(self.d - self.d0) < params.max_change
+        good &= self.ok
+        sx, sy, counted = coarse_slopes(good, self.d, self.mean, params.window,
+                                        block=_SLOPE_BLOCK, max_spread=_SLOPE_FIT_PX)
+        good &= self.active
+        changed = False
+        if params.plane_slope is not None:
+            more = upsample(counted & (np.hypot(sx, sy) > params.plane_slope), _SLOPE_BLOCK,
+                            (h, w))
+            more &= good
+            more &= ~self.planar
+            if more.any():
+                planar, edge = self.planar, self.edge
+                planar |= more
+                needed = self.needed = np.empty((h, w), bool)
+                list(self.pool.map(
+                    lambda rows: plane_needed(planar, edge, self.half, rows, needed),
+                    self.strips))
+                self.sloped = [bool((planar[r0:r1] & self.active[r0:r1]).any())
+                               for r0, r1 in self.strips]
+                changed = True
+        if params.warp_step is None or self.raw_right is None:
+            return changed
+        # every pixel refined in a binned block, converged or not: a window whose pixels take
+        # their residuals on differently filtered views mixes targets that disagree
+        return self.warp_bins(self.active, sx, sy, counted) or changed
+
+    def warp_bins(self, fitted: np.ndarray, sx: np.ndarray, sy: np.ndarray,
+                  counted: np.ndarray) -> bool:
+        """Bin the block slopes (``sx``, ``sy`` where ``counted``) to ``warp_step`` and
+        pre-filter the right view for each bin that holds enough of the pixels ``fitted``
+        (:meth:`after_first_pass`); whether any pixel was binned."""
+        params = self.params
+        step = params.warp_step
+        assert step is not None and self.raw_right is not None
+        top = int(round(_MAX_SLOPE / step))
+        low = params.warp_from / step  # bins below it keep the view filtered alike
+        bx = np.clip(np.rint(sx / step), -top, top)
+        by = np.clip(np.rint(sy / step), -top, top)
+        binned = counted & ((np.abs(bx) >= low) | (np.abs(by) >= low))
+        if not binned.any():
+            return False
+        codes_b = np.where(binned, (bx + top) * (2 * top + 1) + by + top, -1).astype(np.int16)
+        key = upsample(codes_b, _SLOPE_BLOCK, (self.h, self.w))
+        key[~fitted] = -1
+        flat = np.flatnonzero(key >= 0)
+        if flat.size == 0:
+            return False
+        codes_of = key.ravel()[flat]
+        order = np.argsort(codes_of, kind="stable")
+        flat, codes_of = flat[order], codes_of[order]
+        codes, firsts, counts = np.unique(codes_of, return_index=True, return_counts=True)
+        self.bin = np.full(key.shape, -1, np.int16)
+        least = (_SLOPE_BLOCK * params.window) ** 2  # a bin smaller than one slope window
+        reach = 2 * params.max_change + 3  # how far the right columns may move over the passes
+        for code, first, count in zip(codes, firsts, counts, strict=True):
+            if count < least:
+                continue
+            gx = step * (int(code) // (2 * top + 1) - top)
+            gy = step * (int(code) % (2 * top + 1) - top)
+            ys, xs = np.divmod(flat[first:first + count], self.w)
+            self.bin[ys, xs] = len(self.warped)
+            gauss, box = warped_kernels(gx, gy, sigma=params.sigma, highpass=params.highpass)
+            pad = sum(k.shape[0] // 2 for k in (gauss, box) if k is not None)
+            # the rows and the right view's columns the bin's matches use, filtered with a
+            # margin for the kernels and the spline's prefilter (exact away from its edges)
+            lo, hi = int(ys.min()), int(ys.max()) + 1
+            right_x = xs - self.d0[ys, xs]
+            c0 = max(int(np.floor(right_x.min() - reach)) - pad - bspline.REACH, 0)
+            c1 = min(int(np.ceil(right_x.max() + reach)) + pad + bspline.REACH, self.w)
+            a0, a1 = max(lo - pad, 0), min(hi + pad, self.h)
+            view = warped_prefilter(self.raw_right[a0:a1, c0:c1], gx, gy, sigma=params.sigma,
+                                    highpass=params.highpass)
+            self.warped.append((lo, c0, int(xs.min()), int(xs.max()) + 1,
+                                bspline.coefficients(view[lo - a0:hi - a0])))
+        if not self.warped:
+            self.bin = None
+            return False
+        self.strip_bins = [[int(b) for b in np.unique(self.bin[r0:r1]) if b >= 0]
+                           for r0, r1 in self.strips]
+        log.debug("refine_disparity: %d slope bin(s) of %g px/px, %d px", len(self.warped),
+                  step, int(np.count_nonzero(self.bin >= 0)))
+        return True
+
     def iterate(self) -> int:
         """The Gauss-Newton passes; returns how many ran."""
         params = self.params
         for it in range(params.iterations):
             last = it == params.iterations - 1
-            if self.one_pass(last) < params.tol and not last:
+            moved = self.one_pass(last)
+            if it == 0 and not last and self.after_first_pass():
+                continue  # planes or binned views change the fit: no early stop
+            if moved < params.tol and not last:
                 if self.affine:  # one more pass for the plane and the shifted windows' slopes
                     self.one_pass(True)
                     return it + 2
@@ -385,19 +530,20 @@ class _Refinement:
 
 
 def refine_disparity(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-                     params: RefineParams = _DEFAULTS, *,
-                     prefiltered: bool = False) -> np.ndarray:
+                     params: RefineParams = _DEFAULTS, *, prefiltered: bool = False,
+                     raw_right: np.ndarray | None = None) -> np.ndarray:
     """Refine a disparity map to unbiased sub-pixel precision (:mod:`ocfn.refine`).
 
     The disparity of :func:`refine_with_mask`, without the mask; parameters, returns and
     raises as there.
     """
-    return refine_with_mask(left, right, disparity, params, prefiltered=prefiltered)[0]
+    return refine_with_mask(left, right, disparity, params, prefiltered=prefiltered,
+                            raw_right=raw_right)[0]
 
 
 def refine_with_mask(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-                     params: RefineParams = _DEFAULTS, *,
-                     prefiltered: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                     params: RefineParams = _DEFAULTS, *, prefiltered: bool = False,
+                     raw_right: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Refine a disparity map to unbiased sub-pixel precision, and say which pixels were.
 
     Parameters
@@ -414,6 +560,10 @@ def refine_with_mask(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         ``params.sigma`` and ``params.highpass`` (float32), e.g. by
         :func:`~ocfn.refine.prefilter_pair`, to share the work with
         :func:`ocfn.verify.distinct_matches`.
+    raw_right : ndarray, shape (H, W), optional
+        With ``prefiltered``: the right view before its pre-filter, for the pre-filters that
+        follow a slant (``params.warp_step``; without it a prefiltered run filters alike
+        everywhere). Without ``prefiltered`` the right view itself is used.
 
     Returns
     -------
@@ -438,7 +588,16 @@ def refine_with_mask(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
         log.debug("refine_disparity: no start disparity, nothing to refine")
         return np.full(L.shape, np.nan, np.float32), np.zeros(L.shape, bool)
     began = time.perf_counter()
-    run = _Refinement(L, R, disparity, params)
+    raw = None
+    if params.warp_step is not None and params.model == "affine":
+        raw = right if not prefiltered else raw_right
+        if raw is not None:
+            raw = np.asarray(raw)
+            raw = grey(raw, name="right view") if raw.ndim == 3 else raw
+            if raw.shape != L.shape:
+                raise FrameError(f"refine_disparity: raw_right has shape {raw.shape}, the views "
+                                 f"{L.shape}")
+    run = _Refinement(L, R, disparity, params, raw)
     run.start()
     passes = run.iterate()
     run.accept()

@@ -8,14 +8,16 @@ the last pass computes where :func:`plane_needed` says.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from ocfn import bspline
 from ocfn.pool import scratch, shared_pool
-from ocfn.refine.moments import WindowMoments, window_sum
+from ocfn.refine.moments import WindowMoments, solve_plane, window_sum
 from ocfn.refine.params import RefineParams
 
-__all__ = ["evaluate_at", "plane_needed", "shifted_windows", "start_spread"]
+__all__ = ["evaluate_at", "plane_needed", "shifted_windows", "start_spread", "upsample",
+           "window_slopes", "coarse_slopes"]
 
 
 def start_spread(moments: WindowMoments, params: RefineParams, valid: np.ndarray,
@@ -79,6 +81,101 @@ def start_spread(moments: WindowMoments, params: RefineParams, valid: np.ndarray
     if affine and edge is not None:  # a depth edge in the window: a shifted window's plane
         np.logical_not(active, out=edge)
         edge &= own
+
+
+def window_slopes(moments: WindowMoments, valid: np.ndarray, values: np.ndarray,
+                  mean: np.float32, span: tuple[int, int, int, int], slope_x: np.ndarray,
+                  slope_y: np.ndarray, counted: np.ndarray, *, max_spread: float,
+                  centre: bool = True) -> None:
+    """The slopes of the least-squares plane through the valid values of each window.
+
+    Parameters
+    ----------
+    valid, values : ndarray, shape (a1 - a0, W)
+        Where the values count, and the values (disparities, px), on the strip widened by half
+        a window either side (``span``).
+    mean : float32
+        Subtracted first (precision).
+    slope_x, slope_y : ndarray, shape (r1 - r0, W), float32
+        Written: ∂d/∂x and ∂d/∂y of the plane, px/px (0 where the window cannot fix one).
+    counted : ndarray, shape (r1 - r0, W), bool
+        Written: the window holds a valid centre, at least a quarter of a window of valid values and
+        a well-conditioned plane, and its values fit that plane (their residual's standard
+        deviation at most ``max_spread`` px: no depth edge in the window); ``centre=False``
+        leaves the centre's own validity to the caller.
+    """
+    a0, a1, o0, o1 = span
+    half = max(moments.k1.size // 2, 1)
+    shape = valid.shape
+    m = scratch("w-m", shape)
+    m[...] = valid
+    centred = np.subtract(values, mean, out=scratch("w-c", shape))
+    np.copyto(centred, 0, where=~valid)
+    side = moments.k1.size
+    n = window_sum(m, side, "w-n")[o0:o1]
+    squares = window_sum(np.square(centred, out=scratch("w-cc", shape)), side, "w-2")[o0:o1]
+    wm = [x[o0:o1] for x in moments.weights(m)]
+    bm = [x[o0:o1] for x in moments.rhs(centred)]
+    sums = [b.copy() for b in bm]  # S(c), S(t c), S(s c): solve_plane overwrites them
+    p0, p1, p2, has = solve_plane(wm, bm, True)
+    assert p1 is not None and p2 is not None
+    # the residual variance about the plane, (S(c²) - p · S) / n (the normal equations)
+    squares -= p0 * sums[0]
+    squares -= p1 * sums[1]
+    squares -= p2 * sums[2]
+    np.copyto(counted, has)
+    if centre:
+        counted &= valid[o0:o1]
+    counted &= n >= np.float32(0.25 * side * side)
+    counted &= squares <= np.float32(max_spread ** 2) * n
+    np.multiply(p1, np.float32(1 / half), out=slope_x)
+    np.multiply(p2, np.float32(1 / half), out=slope_y)
+
+
+def coarse_slopes(valid: np.ndarray, values: np.ndarray, mean: np.float32, window: int, *,
+                  block: int, max_spread: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`window_slopes` over ``window × block`` px, fitted on ``block × block`` means.
+
+    The values are averaged over blocks of ``block × block`` px from the image's corner (a
+    block counts where at least half its pixels are valid) and the planes fitted over
+    ``window × window`` blocks: the same large-window slopes for a ninth of the work at
+    ``block = 3``. :func:`upsample` gives every pixel its block's result.
+
+    Returns
+    -------
+    slope_x, slope_y : ndarray, shape (ceil(H / block), ceil(W / block)), float32, px/px
+    counted : ndarray, same shape, bool
+        As :func:`window_slopes`, per block (the centre block need not count itself).
+    """
+    m = valid.astype(np.float32)
+    c = np.zeros(valid.shape, np.float32)
+    np.subtract(values, mean, out=c, where=valid)
+
+    def block_sums(a: np.ndarray) -> np.ndarray:  # sums over block × block from the corner
+        return cv2.boxFilter(a, -1, (block, block), anchor=(0, 0), normalize=False,
+                             borderType=cv2.BORDER_CONSTANT)[::block, ::block]
+
+    sum_m, sum_c = block_sums(m), block_sums(c)
+    good = sum_m >= 0.5 * block * block
+    means = np.divide(sum_c, np.maximum(sum_m, 1), out=np.zeros_like(sum_c), where=good)
+    hb = good.shape[0]
+    sx, sy = np.empty(good.shape, np.float32), np.empty(good.shape, np.float32)
+    counted = np.empty(good.shape, bool)
+    window_slopes(WindowMoments(window), good, means, np.float32(0), (0, hb, 0, hb), sx, sy,
+                  counted, max_spread=max_spread, centre=False)
+    sx *= np.float32(1 / block)
+    sy *= np.float32(1 / block)
+    return sx, sy, counted
+
+
+def upsample(blocks: np.ndarray, block: int, shape: tuple[int, int]) -> np.ndarray:
+    """Every pixel of an image of ``shape`` given its ``block × block`` block's value."""
+    h, w = shape
+    hb, wb = blocks.shape
+    src = blocks.view(np.uint8) if blocks.dtype == bool else blocks
+    out = cv2.resize(src, (wb * block, hb * block), interpolation=cv2.INTER_NEAREST)[:h, :w]
+    return out.view(bool) if blocks.dtype == bool else out
 
 
 def plane_needed(planar: np.ndarray, edge: np.ndarray, half: int, rows: tuple[int, int],

@@ -46,12 +46,32 @@ class RefineParams:
         less than this (std, px) keep the constant fit for their centre value (a slope below
         ~0.1 px/px): on a fronto-parallel textured plane the plane's two extra unknowns raise
         the texture-correlated error (a resolution sweep's residual 2.2 -> 3.1 µm).
+    plane_slope : float or None
+        With ``model="affine"``: from the second pass on, a window whose first-pass estimates
+        slope by more than this (px/px, the gradient's magnitude; measured over 3 windows on
+        3 × 3 px block means, where one plane fits them within 0.25 px) takes the plane too,
+        whatever its start's spread. At ~0.1 px/px the spread sits at ``plane_spread`` and
+        SGBM's noise decides; where the window is cut by the edge of the start (a hole,
+        SGBM's blind band) the constant fit is off by the slope times its valid pixels'
+        centroid offset (+0.15 px next to SGBM's blind band at 0.1 px/px). None: the spread
+        alone decides.
     robust : bool
         Tukey weights on the pixels' residuals (constant: 4.685 × 1.4826 × the median
         |residual| over the image, at least a quarter of the view's RMS): a pixel whose own
         3×3 neighbourhood keeps less than 0.25 of its weight on average matches nothing (an
         occlusion, a window across two surfaces) and is rejected, and so is a pixel given a
         shifted window's plane whose own weight there is below 0.25. They do not weigh the fit.
+    warp_step : float or None
+        With ``model="affine"``: after the first pass, the pixels fitted with a plane whose
+        slope, rounded to this step (px/px), reaches ``warp_from`` along x or y are refined on
+        a right view pre-filtered with the kernels mapped through their bin's warp
+        (:func:`~ocfn.refine.prefilter.warped_prefilter`): a filter applied alike to both
+        views does not commute with the warp between them on a slant. None filters alike
+        everywhere.
+    warp_from : float
+        The least binned slope, px/px (0.15: the bins from 0.2 px/px up; at 0.1 px/px the
+        warped pre-filter moved the mean error by nothing, ``benchmarks/slant_prefilter.py``,
+        and a bin costs a filtered copy of the right view's part it covers).
     on_reject : str
         What a valid pixel that is not refined (an edge, no texture, no convergence) gets:
         ``"nan"`` (default) no disparity; ``"start"`` its SGBM start value, except where it
@@ -79,7 +99,10 @@ class RefineParams:
     max_spread: float | None = 0.5
     model: str = "affine"
     plane_spread: float = 0.25
+    plane_slope: float | None = 0.05
     robust: bool = True
+    warp_step: float | None = 0.1
+    warp_from: float = 0.15
     on_reject: str = DEFAULT_ON_REJECT
 
     @property
@@ -102,6 +125,8 @@ class RefineParams:
             raise ValueError(f"highpass must be 0 or odd, got {self.highpass}")
         if self.sigma < 0 or self.max_change <= 0:
             raise ValueError("sigma must be >= 0 and max_change > 0")
+        if self.warp_step is not None and not self.warp_step > 0:
+            raise ValueError(f"warp_step must be > 0 or None, got {self.warp_step}")
         if self.model not in ("affine", "constant"):
             raise ValueError(f"model must be 'affine' or 'constant', got {self.model!r}")
         if self.on_reject not in ON_REJECT:

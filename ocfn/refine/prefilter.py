@@ -1,6 +1,9 @@
-"""The refinement's pre-filter: the same light blur and local-mean removal on both views."""
+"""The refinement's pre-filter: a light blur and local-mean removal, alike on both views or, on
+a slanted surface, with the right view's kernels following the slant's warp."""
 
 from __future__ import annotations
+
+import math
 
 import cv2
 import numpy as np
@@ -10,7 +13,7 @@ from ocfn.image import grey
 from ocfn.pool import shared_pool
 from ocfn.refine.params import RefineParams
 
-__all__ = ["prefilter", "prefilter_pair", "prepare"]
+__all__ = ["prefilter", "prefilter_pair", "prepare", "warped_kernels", "warped_prefilter"]
 
 
 def prefilter(image: np.ndarray, *, sigma: float = 1.0, highpass: int = 15,
@@ -48,6 +51,79 @@ def prefilter(image: np.ndarray, *, sigma: float = 1.0, highpass: int = 15,
         out = cv2.GaussianBlur(out, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
     if highpass:
         out -= cv2.blur(out, (highpass, highpass), borderType=cv2.BORDER_REFLECT)
+    return out
+
+
+def _to_left(u: np.ndarray, v: np.ndarray, slope_x: float, slope_y: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    # the left-view offsets that right-view offsets (u, v) stand for on the plane
+    # d = d0 + slope_x u + slope_y v: u_right = u_left (1 - slope_x) - slope_y v
+    return (u + slope_y * v) / (1.0 - slope_x), v
+
+
+def warped_kernels(slope_x: float, slope_y: float, *, sigma: float = 1.0, highpass: int = 15,
+                   supersample: int = 8) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The pre-filter's two kernels for the right view of a plane of slope (∂d/∂x, ∂d/∂y).
+
+    On a plane ``d = d0 + gx u + gy v`` the left offset ``(u, v)`` lands at the right offset
+    ``(u (1 - gx) - gy v, v)``: the right view is the left one compressed along x by
+    ``1 - gx`` and sheared by ``gy``. A filter applied alike to both views does not commute with
+    that warp; these kernels are the left view's (the Gaussian of ``sigma`` and the
+    ``highpass`` box) mapped through it, so that the right view filtered with them matches the
+    left view filtered with :func:`prefilter` at the plane's match.
+
+    Parameters
+    ----------
+    slope_x, slope_y : float
+        The plane's ``∂d/∂x`` and ``∂d/∂y``, px/px (``slope_x < 1``).
+    sigma, highpass : float, int
+        As :func:`prefilter`.
+    supersample : int
+        Samples per pixel and axis with which the box's warped outline is integrated.
+
+    Returns
+    -------
+    gauss, box : ndarray (float32, odd square, sum 1) or None where that stage is off
+    """
+    if not slope_x < 1.0:
+        raise ValueError(f"slope_x must be below 1 px/px (the surface would hide itself from "
+                         f"the right view), got {slope_x}")
+    reach = abs(1.0 - slope_x) + abs(slope_y)  # how far one left px reaches on the right
+    gauss = box = None
+    if sigma > 0:
+        half = max(1, math.ceil(4.0 * sigma * reach))
+        v, u = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
+        ul, vl = _to_left(u, v, slope_x, slope_y)
+        kernel = np.exp(-(ul ** 2 + vl ** 2) / (2.0 * sigma ** 2))
+        gauss = (kernel / kernel.sum()).astype(np.float32)
+    if highpass:
+        half = math.ceil(0.5 * highpass * reach) + 1
+        v, u = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
+        step = (np.arange(supersample) + 0.5) / supersample - 0.5
+        hits = np.zeros_like(u)
+        for a in step:
+            for b in step:
+                ul, vl = _to_left(u + a, v + b, slope_x, slope_y)
+                hits += (np.abs(ul) <= highpass / 2) & (np.abs(vl) <= highpass / 2)
+        box = (hits / hits.sum()).astype(np.float32)
+    return gauss, box
+
+
+def warped_prefilter(image: np.ndarray, slope_x: float, slope_y: float, *, sigma: float = 1.0,
+                     highpass: int = 15, name: str = "view") -> np.ndarray:
+    """The right view pre-filtered with :func:`warped_kernels` of the slope (float32).
+
+    The same blur and local-mean removal as :func:`prefilter`, each kernel mapped through the
+    warp of a plane with slopes ``slope_x`` (∂d/∂x) and ``slope_y`` (∂d/∂y), px/px. At zero
+    slope it is :func:`prefilter` to float32 rounding (a direct 2-D filter, not separable
+    passes).
+    """
+    out = prefilter(image, sigma=0.0, highpass=0, name=name)
+    gauss, box = warped_kernels(slope_x, slope_y, sigma=sigma, highpass=highpass)
+    if gauss is not None:
+        out = cv2.filter2D(out, cv2.CV_32F, gauss, borderType=cv2.BORDER_REFLECT)
+    if box is not None:
+        out -= cv2.filter2D(out, cv2.CV_32F, box, borderType=cv2.BORDER_REFLECT)
     return out
 
 

@@ -170,11 +170,11 @@ def refine_with_slant_start(left: np.ndarray, right: np.ndarray, disparity: np.n
                  prefilter(right, sigma=params.sigma, highpass=params.highpass,
                            name="right view"))
     L, R = views
-    first = refine_disparity(L, R, disparity, params, prefiltered=True)
+    first = refine_disparity(L, R, disparity, params, prefiltered=True, raw_right=right)
     start = stretched_start(left, right, search, stretch=stretch, tile=tile, params=stereo)
     if not np.isfinite(start).any():
         return first
-    second = refine_disparity(L, R, start, params, prefiltered=True)
+    second = refine_disparity(L, R, start, params, prefiltered=True, raw_right=right)
     # the same minimum from both starts: SGBM's answer; another one: the better match; no
     # answer from SGBM's start: the stretched start's
     with np.errstate(invalid="ignore"):
