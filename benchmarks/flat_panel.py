@@ -15,7 +15,8 @@ measurement sees), the share of pixels beyond 5 robust sigmas, and the split on 
 the light half of the pixels (by local brightness) and by gradient quartile. Targets (issue 9):
 plane residual <= 50 µm RMS, < 0.1 % of the pixels beyond 5 sigma.
 
-Run: ``.venv/bin/python benchmarks/flat_panel.py [--window 9] [--seeds 1 2]``
+Run: ``.venv/bin/python benchmarks/flat_panel.py [--window 9] [--seeds 1 2] [--refine NAME=VALUE]
+[--vary KEY=VALUE]``
 """
 
 from __future__ import annotations
@@ -38,6 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine", action="append", default=[], metavar="NAME=VALUE",
                     help="another RefineParams setting (a Python literal; repeatable), e.g. "
                          "warp_step=None")
+    ap.add_argument("--vary", action="append", default=[], metavar="KEY=VALUE",
+                    help="a change to the scene (the rig's vary: dotted key, Python literal; "
+                         "repeatable), e.g. panel.texture.texel_mm=0.0075")
     args = ap.parse_args(argv)
     from inspection.cameras import VirtualRig
     from ocfn.measure import fit_plane
@@ -50,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     options = PipelineOptions(depth_range_mm=(180.0, 250.0), refinement=refinement)
     errors, fits, last = [], [], None
     for seed in args.seeds:
-        rig = VirtualRig("resolution-target", seed=seed)
+        vary = {k: ast.literal_eval(v) for k, v in (item.split("=", 1) for item in args.vary)}
+        rig = VirtualRig("resolution-target", seed=seed, vary=vary or None)
         capture = rig.capture()
         truth = capture.truth
         (panel,) = [k for k, v in dict(truth.label_names).items() if v == "panel"]
