@@ -321,18 +321,19 @@ class _Refinement:
     def after_first_pass(self) -> bool:
         """The first pass's slopes: the planes they call for and the right views they need.
 
-        The slopes of the least-squares plane through each window's first-pass estimates
-        (:func:`~ocfn.refine.edges.window_slopes`; far less noisy than SGBM's start, whose
-        errors are correlated over its block) decide two things from the next pass on:
+        The slopes of the least-squares plane through the first-pass estimates that
+        converged, over three windows on 3 × 3 px block means
+        (:func:`~ocfn.refine.edges.coarse_slopes`; far less noisy than SGBM's start, whose
+        errors are correlated over its block), decide two things from the next pass on:
 
         * a window sloped by more than ``plane_slope`` px/px takes the plane whatever its
           start's spread (at ~0.1 px/px that spread sits at ``plane_spread``, and at the edge
           of the start, where the window's valid pixels' centroid lies off its centre, the
           constant fit is off by the slope times that offset);
-        * a pixel fitted with a plane whose slope rounds, to ``warp_step`` px/px, to a bin
-          other than (0, 0) has its residual taken on the right view pre-filtered with the
+        * every refined pixel of a block whose slope, rounded to ``warp_step`` px/px, reaches
+          ``warp_from`` has its residual taken on the right view pre-filtered with the
           kernels of its bin's warp (:func:`~ocfn.refine.prefilter.warped_prefilter`),
-          filtered on the rows the bin covers only.
+          filtered on the part of the view the bin's matches use only.
 
         Returns whether anything changed.
         """
@@ -369,11 +370,11 @@ class _Refinement:
         # their residuals on differently filtered views mixes targets that disagree
         return self.warp_bins(self.active, sx, sy, counted) or changed
 
-    def warp_bins(self, fitted: np.ndarray, sx: np.ndarray, sy: np.ndarray,
+    def warp_bins(self, refined: np.ndarray, sx: np.ndarray, sy: np.ndarray,
                   counted: np.ndarray) -> bool:
         """Bin the block slopes (``sx``, ``sy`` where ``counted``) to ``warp_step`` and
-        pre-filter the right view for each bin that holds enough of the pixels ``fitted``
-        (:meth:`after_first_pass`); whether any pixel was binned."""
+        pre-filter the right view for each bin that holds at least one slope window's worth
+        of the pixels ``refined`` (:meth:`after_first_pass`); whether any pixel was binned."""
         params = self.params
         step = params.warp_step
         assert step is not None and self.raw_right is not None
@@ -386,7 +387,7 @@ class _Refinement:
             return False
         codes_b = np.where(binned, (bx + top) * (2 * top + 1) + by + top, -1).astype(np.int16)
         key = upsample(codes_b, _SLOPE_BLOCK, (self.h, self.w))
-        key[~fitted] = -1
+        key[~refined] = -1
         flat = np.flatnonzero(key >= 0)
         if flat.size == 0:
             return False

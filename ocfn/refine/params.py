@@ -62,9 +62,10 @@ class RefineParams:
         occlusion, a window across two surfaces) and is rejected, and so is a pixel given a
         shifted window's plane whose own weight there is below 0.25. They do not weigh the fit.
     warp_step : float or None
-        With ``model="affine"``: after the first pass, the pixels fitted with a plane whose
-        slope, rounded to this step (px/px), reaches ``warp_from`` along x or y are refined on
-        a right view pre-filtered with the kernels mapped through their bin's warp
+        With ``model="affine"``: after the first pass, the pixels where the first pass's
+        estimates slope (over 3 windows), rounded to this step (px/px), by ``warp_from`` or
+        more along x or y are refined on a right view pre-filtered with the kernels mapped
+        through their bin's warp
         (:func:`~ocfn.refine.prefilter.warped_prefilter`): a filter applied alike to both
         views does not commute with the warp between them on a slant. None filters alike
         everywhere.
