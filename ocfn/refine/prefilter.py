@@ -4,6 +4,7 @@ a slanted surface, with the right view's kernels following the slant's warp."""
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -61,6 +62,7 @@ def _to_left(u: np.ndarray, v: np.ndarray, slope_x: float, slope_y: float
     return (u + slope_y * v) / (1.0 - slope_x), v
 
 
+@lru_cache(maxsize=512)
 def warped_kernels(slope_x: float, slope_y: float, *, sigma: float = 1.0, highpass: int = 15,
                    supersample: int = 8) -> tuple[np.ndarray | None, np.ndarray | None]:
     """The pre-filter's two kernels for the right view of a plane of slope (∂d/∂x, ∂d/∂y).
@@ -83,7 +85,8 @@ def warped_kernels(slope_x: float, slope_y: float, *, sigma: float = 1.0, highpa
 
     Returns
     -------
-    gauss, box : ndarray (float32, odd square, sum 1) or None where that stage is off
+    gauss, box : ndarray (float32, odd square, sum 1, read-only: cached) or None where that
+        stage is off
     """
     if not slope_x < 1.0:
         raise ValueError(f"slope_x must be below 1 px/px (the surface would hide itself from "
@@ -100,12 +103,14 @@ def warped_kernels(slope_x: float, slope_y: float, *, sigma: float = 1.0, highpa
         half = math.ceil(0.5 * highpass * reach) + 1
         v, u = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
         step = (np.arange(supersample) + 0.5) / supersample - 0.5
-        hits = np.zeros_like(u)
-        for a in step:
-            for b in step:
-                ul, vl = _to_left(u + a, v + b, slope_x, slope_y)
-                hits += (np.abs(ul) <= highpass / 2) & (np.abs(vl) <= highpass / 2)
+        # every pixel's supersample x supersample points at once: (K, K, s, s)
+        ul, vl = _to_left(u[:, :, None, None] + step[None, None, None, :],
+                          v[:, :, None, None] + step[None, None, :, None], slope_x, slope_y)
+        hits = ((np.abs(ul) <= highpass / 2) & (np.abs(vl) <= highpass / 2)).sum(axis=(2, 3))
         box = (hits / hits.sum()).astype(np.float32)
+    for kernel in (gauss, box):
+        if kernel is not None:
+            kernel.flags.writeable = False  # cached: shared between calls
     return gauss, box
 
 
