@@ -17,7 +17,9 @@ with
   everywhere (an upper bound for any method that has to find the slope; no plane added).
 
 Printed per slope and axis: the largest |mean error| over the fractions, the mean, the density
-and the RMS. 0.5 px/px along x is left out (SGBM gives no start there; ``slant_start`` does).
+and the RMS; then a curved surface (a paraboloid, slopes up to ±0.4 px/px: many slope bins) with
+the refinement's time, alike and binned. 0.5 px/px along x is left out (SGBM gives no start
+there; ``slant_start`` does).
 
     python benchmarks/slant_prefilter.py
 """
@@ -25,6 +27,7 @@ and the RMS. 0.5 px/px along x is left out (SGBM gives no start there; ``slant_s
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -72,7 +75,40 @@ def main() -> int:
                 print(f"| {slope:.1f} | {axis} | {key} | {np.max(np.abs(a[:, 0])):.4f} | "
                       f"{a[:, 0].mean():+.4f} | {100 * a[:, 1].mean():.1f} | "
                       f"{a[:, 2].mean():.3f} |")
+    curved()
     return 0
+
+
+def curved(n: int = 600) -> None:
+    """A paraboloid whose slopes reach ±0.4 px/px at the view's edges (many slope bins): the
+    error over the interior and the refinement's time (best of 4), alike and binned."""
+    from ocfn.refine import refine_with_mask
+    from ocfn.stereo import DisparityRange, compute_disparity
+    from tests.helpers.textures import render_surface
+
+    c, k = n / 2, 0.4 / (n / 2)
+
+    def surface(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return 60.0 + 0.5 * k * ((x - c) ** 2 + (y - c) ** 2)
+
+    left, right, truth = render_surface(n, n, surface, np.random.default_rng(1))
+    lo = int(np.floor(truth.min())) - 4
+    sgbm = compute_disparity(left, right, DisparityRange(
+        lo, 16 * int(np.ceil((truth.max() + 5 - lo) / 16))))
+    print(f"\nparaboloid, {n}x{n} px, slopes up to ±0.4 px/px (curvature {k:.5f} px/px²; the "
+          "first-order window's own bias is the curvature times its second moment)\n")
+    print("| pre-filter | mean | RMS | density % | refinement time |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    for key, params in (("alike", RefineParams(warp_step=None, plane_slope=None)),
+                        ("binned", RefineParams())):
+        times = []
+        for _ in range(4):
+            began = time.perf_counter()
+            refined, _ = refine_with_mask(left, right, sgbm, params)
+            times.append(time.perf_counter() - began)
+        err = (refined - truth)[60:-60, 60:-60]
+        print(f"| {key} | {np.nanmean(err):+.4f} | {np.sqrt(np.nanmean(err ** 2)):.3f} | "
+              f"{100 * np.isfinite(err).mean():.1f} | {1000 * min(times):.0f} ms |")
 
 
 if __name__ == "__main__":
