@@ -12,7 +12,8 @@ or offset is not per-pixel precision) the per-pixel error splits into
 
 Also printed: the robust plane fit's RMS residual on the first frame (what a flatness
 measurement sees), the share of pixels beyond 5 robust sigmas, and the split on the dark and
-the light half of the pixels (by local brightness) and by gradient quartile. Targets (issue 9):
+the light half of the pixels (by local brightness), by gradient quartile, and the tail beyond 5
+sigma by distance to the nearest pixel without a refined depth. Targets (issue 9):
 plane residual <= 50 µm RMS, < 0.1 % of the pixels beyond 5 sigma.
 
 Run: ``.venv/bin/python benchmarks/flat_panel.py [--window 9] [--seeds 1 2] [--refine NAME=VALUE]
@@ -102,6 +103,16 @@ def main(argv: list[str] | None = None) -> int:
     edges = np.quantile(grad, [0.25, 0.5, 0.75])
     for i, (lo, hi) in enumerate(zip([-np.inf, *edges], [*edges, np.inf], strict=True)):
         print(f"  gradient quartile {i + 1}: {split((grad > lo) & (grad <= hi))}")
+    # where the tail lies: by distance to the nearest pixel without a refined depth (a hole)
+    answered = np.isfinite(errors[0]) & np.isfinite(errors[1])
+    dist = cv2.distanceTransform(answered.astype(np.uint8), cv2.DIST_L2, 3)[both]
+    out = np.abs(a) > 5 * sigma
+    print("beyond 5 sigma by distance to the nearest hole:")
+    for lo, hi in ((0, 2), (2, 4), (4, 8), (8, 16), (16, np.inf)):
+        sel = (dist >= lo) & (dist < hi)
+        print(f"  {lo:>2}-{hi:<3} px: {100 * sel.mean():5.1f} % of the pixels, "
+              f"{100 * out[sel].mean() if sel.any() else 0.0:6.2f} % of them beyond 5 sigma, "
+              f"{100 * (out & sel).sum() / max(out.sum(), 1):5.1f} % of the tail")
     return 0
 
 
