@@ -53,9 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     refinement = RefineParams(**{k: ast.literal_eval(v) for k, v in settings.items()},
                               **({} if args.window is None else {"window": args.window}))
     options = PipelineOptions(depth_range_mm=(180.0, 250.0), refinement=refinement)
+    vary = {k: ast.literal_eval(v) for k, v in (item.split("=", 1) for item in args.vary)}
     errors, fits, last = [], [], None
     for seed in args.seeds:
-        vary = {k: ast.literal_eval(v) for k, v in (item.split("=", 1) for item in args.vary)}
         rig = VirtualRig("resolution-target", seed=seed, vary=vary or None)
         capture = rig.capture()
         truth = capture.truth

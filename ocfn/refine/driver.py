@@ -134,16 +134,22 @@ class _Refinement:
         self.ref_level = float(np.mean(self.grad_l[valid] ** 2))  # meanwhile
         for job in jobs:
             job.result()
+        self.busy = [bool(self.active[r0:r1].any()) for r0, r1 in self.strips]
+        self.plan_planes()
+        self.signal = float(np.sqrt(np.mean(np.square(self.L[::3, ::3], dtype=np.float64))))
+
+    def plan_planes(self) -> None:
+        """Where the affine passes need the plane (``needed``, :func:`plane_needed`) and which
+        strips hold a refined window with a plane (``sloped``), from ``planar`` and ``edge``."""
         planar, edge = self.planar, self.edge
-        if self.affine and planar is not None and edge is not None:
-            needed = self.needed = np.empty((h, w), bool)
+        if not (self.affine and planar is not None):
+            self.sloped = [True] * len(self.strips)
+            return
+        if edge is not None:
+            needed = self.needed = np.empty((self.h, self.w), bool)
             list(self.pool.map(lambda rows: plane_needed(planar, edge, self.half, rows, needed),
                                self.strips))
-        self.busy = [bool(self.active[r0:r1].any()) for r0, r1 in self.strips]
-        self.sloped = ([bool((self.planar[r0:r1] & self.active[r0:r1]).any())
-                        for r0, r1 in self.strips]
-                       if self.affine and self.planar is not None else [True] * len(self.strips))
-        self.signal = float(np.sqrt(np.mean(np.square(self.L[::3, ::3], dtype=np.float64))))
+        self.sloped = [bool((planar[r0:r1] & self.active[r0:r1]).any()) for r0, r1 in self.strips]
 
     def splines(self, index: int) -> None:
         # Every filter here runs along x only, so a strip of rows is exactly the whole image's
@@ -355,14 +361,8 @@ class _Refinement:
             more &= good
             more &= ~self.planar
             if more.any():
-                planar, edge = self.planar, self.edge
-                planar |= more
-                needed = self.needed = np.empty((h, w), bool)
-                list(self.pool.map(
-                    lambda rows: plane_needed(planar, edge, self.half, rows, needed),
-                    self.strips))
-                self.sloped = [bool((planar[r0:r1] & self.active[r0:r1]).any())
-                               for r0, r1 in self.strips]
+                self.planar |= more
+                self.plan_planes()
                 changed = True
         if params.warp_step is None or self.raw_right is None:
             return changed

@@ -17,7 +17,7 @@ from ocfn.refine.moments import WindowMoments, solve_plane, window_sum
 from ocfn.refine.params import RefineParams
 
 __all__ = ["evaluate_at", "plane_needed", "shifted_windows", "start_spread", "upsample",
-           "window_slopes", "coarse_slopes"]
+           "coarse_slopes"]
 
 
 def start_spread(moments: WindowMoments, params: RefineParams, valid: np.ndarray,
@@ -83,59 +83,37 @@ def start_spread(moments: WindowMoments, params: RefineParams, valid: np.ndarray
         edge &= own
 
 
-def window_slopes(moments: WindowMoments, valid: np.ndarray, values: np.ndarray,
-                  mean: np.float32, span: tuple[int, int, int, int], slope_x: np.ndarray,
-                  slope_y: np.ndarray, counted: np.ndarray, *, max_spread: float,
-                  centre: bool = True) -> None:
-    """The slopes of the least-squares plane through the valid values of each window.
+def _block_planes(moments: WindowMoments, valid: np.ndarray, values: np.ndarray,
+                  max_spread: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The least-squares plane through the valid values of each window of a whole image.
 
-    Parameters
-    ----------
-    valid, values : ndarray, shape (a1 - a0, W)
-        Where the values count, and the values (disparities, px), on the strip widened by half
-        a window either side (``span``).
-    mean : float32
-        Subtracted first (precision).
-    slope_x, slope_y : ndarray, shape (r1 - r0, W), float32
-        Written: ∂d/∂x and ∂d/∂y of the plane, px/px (0 where the window cannot fix one).
-    counted : ndarray, shape (r1 - r0, W), bool
-        Written: the window holds a valid centre, at least a quarter of a window of valid values and
-        a well-conditioned plane, and its values fit that plane (their residual's standard
-        deviation at most ``max_spread`` px: no depth edge in the window); ``centre=False``
-        leaves the centre's own validity to the caller.
+    Returns its slopes along x and y (per pixel of ``values``' grid, 0 where the window cannot
+    fix one) and where it counts: a well-conditioned plane through at least a quarter of a
+    window of valid values, which fit it with a residual standard deviation of at most
+    ``max_spread`` (no depth edge in the window).
     """
-    a0, a1, o0, o1 = span
-    half = max(moments.k1.size // 2, 1)
-    shape = valid.shape
-    m = scratch("w-m", shape)
-    m[...] = valid
-    centred = np.subtract(values, mean, out=scratch("w-c", shape))
-    np.copyto(centred, 0, where=~valid)
     side = moments.k1.size
-    n = window_sum(m, side, "w-n")[o0:o1]
-    squares = window_sum(np.square(centred, out=scratch("w-cc", shape)), side, "w-2")[o0:o1]
-    wm = [x[o0:o1] for x in moments.weights(m)]
-    bm = [x[o0:o1] for x in moments.rhs(centred)]
-    sums = [b.copy() for b in bm]  # S(c), S(t c), S(s c): solve_plane overwrites them
-    p0, p1, p2, has = solve_plane(wm, bm, True)
+    m = valid.astype(np.float32)
+    n = window_sum(m, side, "w-n")
+    squares = window_sum(np.square(values), side, "w-2")
+    sums = [b.copy() for b in moments.rhs(values)]  # S(c), S(t c), S(s c)
+    p0, p1, p2, has = solve_plane(moments.weights(m), [b.copy() for b in sums], True,
+                                  scratch=False)
     assert p1 is not None and p2 is not None
     # the residual variance about the plane, (S(c²) - p · S) / n (the normal equations)
     squares -= p0 * sums[0]
     squares -= p1 * sums[1]
     squares -= p2 * sums[2]
-    np.copyto(counted, has)
-    if centre:
-        counted &= valid[o0:o1]
-    counted &= n >= np.float32(0.25 * side * side)
+    counted = has & (n >= np.float32(0.25 * side * side))
     counted &= squares <= np.float32(max_spread ** 2) * n
-    np.multiply(p1, np.float32(1 / half), out=slope_x)
-    np.multiply(p2, np.float32(1 / half), out=slope_y)
+    half = np.float32(1 / max(side // 2, 1))
+    return p1 * half, p2 * half, counted
 
 
 def coarse_slopes(valid: np.ndarray, values: np.ndarray, mean: np.float32, window: int, *,
                   block: int, max_spread: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`window_slopes` over ``window × block`` px, fitted on ``block × block`` means.
+    """Plane slopes over ``window × block`` px, fitted on ``block × block`` means.
 
     The values are averaged over blocks of ``block × block`` px from the image's corner (a
     block counts where at least half its pixels are valid) and the planes fitted over
@@ -146,7 +124,9 @@ def coarse_slopes(valid: np.ndarray, values: np.ndarray, mean: np.float32, windo
     -------
     slope_x, slope_y : ndarray, shape (ceil(H / block), ceil(W / block)), float32, px/px
     counted : ndarray, same shape, bool
-        As :func:`window_slopes`, per block (the centre block need not count itself).
+        Where the block's plane counts (:func:`_block_planes`: enough valid blocks, a
+        well-conditioned plane they fit within ``max_spread``; the centre block need not be
+        valid itself).
     """
     m = valid.astype(np.float32)
     c = np.zeros(valid.shape, np.float32)
@@ -159,14 +139,8 @@ def coarse_slopes(valid: np.ndarray, values: np.ndarray, mean: np.float32, windo
     sum_m, sum_c = block_sums(m), block_sums(c)
     good = sum_m >= 0.5 * block * block
     means = np.divide(sum_c, np.maximum(sum_m, 1), out=np.zeros_like(sum_c), where=good)
-    hb = good.shape[0]
-    sx, sy = np.empty(good.shape, np.float32), np.empty(good.shape, np.float32)
-    counted = np.empty(good.shape, bool)
-    window_slopes(WindowMoments(window), good, means, np.float32(0), (0, hb, 0, hb), sx, sy,
-                  counted, max_spread=max_spread, centre=False)
-    sx *= np.float32(1 / block)
-    sy *= np.float32(1 / block)
-    return sx, sy, counted
+    sx, sy, counted = _block_planes(WindowMoments(window), good, means, max_spread)
+    return sx * np.float32(1 / block), sy * np.float32(1 / block), counted
 
 
 def upsample(blocks: np.ndarray, block: int, shape: tuple[int, int]) -> np.ndarray:
