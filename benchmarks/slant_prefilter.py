@@ -89,7 +89,10 @@ def curved(n: int = 600) -> None:
     c, k = n / 2, 0.4 / (n / 2)
 
     def surface(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return 60.0 + 0.5 * k * ((x - c) ** 2 + (y - c) ** 2)
+        # flat beyond the view, so that the renderer's fixed point (right pixels that see
+        # points off the left view) stays a contraction
+        u, v = np.clip(x, 0, n - 1) - c, np.clip(y, 0, n - 1) - c
+        return 60.0 + 0.5 * k * (u * u + v * v)
 
     left, right, truth = render_surface(n, n, surface, np.random.default_rng(1))
     lo = int(np.floor(truth.min())) - 4
