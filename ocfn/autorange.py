@@ -207,7 +207,7 @@ def _regions_seen_by_both_views(coarse: np.ndarray, kept: np.ndarray, scale: int
     right_px = (stats[:, cv2.CC_STAT_LEFT] + stats[:, cv2.CC_STAT_WIDTH]) * scale
     reaches = right_px > d_max
     reaches[0] = False  # background label
-    return reaches[labels]
+    return reaches[np.asarray(labels)]
 
 
 def find_search_range(left: np.ndarray, right: np.ndarray, geometry: StereoGeometry,

@@ -51,7 +51,7 @@ def valid_regions(valid: np.ndarray, *, min_region_px: int = DEFAULT_MIN_REGION_
         valid.view(np.uint8), connectivity=connectivity, ltype=cv2.CV_32S)
     keep = stats[:, cv2.CC_STAT_AREA] >= min_region_px
     keep[0] = False  # background label
-    return keep[labels]
+    return keep[np.asarray(labels)]
 
 
 def remove_small_regions(values: np.ndarray, *, min_region_px: int = DEFAULT_MIN_REGION_PX,
