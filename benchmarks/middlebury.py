@@ -233,6 +233,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-refine", action="store_true", help="run the pipeline without refinement")
     ap.add_argument("--on-reject", choices=ON_REJECT, default=RefineParams().on_reject,
                     help="what a pixel the refinement does not refine gets (default: %(default)s)")
+    ap.add_argument("--second-look", action="store_true",
+                    help="refine the unrefined pixels again without the pre-blur "
+                    "(ocfn.refine.second_look)")
     ap.add_argument("--plane-fill", action="store_true",
                     help="fill holes whose stereo rim is one plane with it (ocfn.planefill)")
     args = ap.parse_args(argv)
@@ -240,7 +243,8 @@ def main(argv: list[str] | None = None) -> int:
     if dirs is None:
         return 2
     options = PipelineOptions(refine=not args.no_refine, plane_fill=args.plane_fill,
-                              refinement=RefineParams(on_reject=args.on_reject))
+                              refinement=RefineParams(on_reject=args.on_reject,
+                                                      second_look=args.second_look))
     cols = " | ".join(f"{m + ' bad2':>14s} {'dens':>5s} {'MAE':>5s}" for m in METHODS)
     print(f"{'scene':22s} | {cols} | {'pfm bg-fill':>11s} {'t[s]':>5s}")
     rows = []

@@ -2,14 +2,16 @@
 
 Runs :func:`ocfn.pipeline.run_pipeline_rectified` on every scene of ``benchmarks/middlebury.py``
 (same data, calibration and working range) and records the disparity map after each stage:
-SGBM (full width), the sub-pixel refinement, the match verification, the working-range check and
-the cleaning. The stages are recorded by wrapping the functions ``ocfn.pipeline`` calls, for the
-length of one run; nothing else changes. For each stage the table gives the mean over the scenes
-of bad-2.0 (a hole counted as bad), density and MAE on the answered pixels, as the Middlebury
-benchmark scores them, and the share of the answers the stage removed that were right (error
-≤ 2 px against the ground truth): a stage that removes mostly right answers costs bad-2.0.
+SGBM (full width), the sub-pixel refinement, its second look without the pre-blur (with
+``--second-look``), the match verification, the working-range check and the cleaning. The
+stages are recorded by wrapping the functions ``ocfn.pipeline`` calls, for the length of one
+run; nothing else changes. For each stage the table gives the mean over the scenes of bad-2.0
+(a hole counted as bad), density and MAE on the answered pixels, as the Middlebury benchmark
+scores them, and the share of the answers the stage removed that were right (error ≤ 2 px
+against the ground truth): a stage that removes mostly right answers costs bad-2.0.
 
-Run: ``.venv/bin/python benchmarks/middlebury_stages.py [--scenes NAME ...] [--on-reject MODE]``
+Run: ``.venv/bin/python benchmarks/middlebury_stages.py [--scenes NAME ...] [--on-reject MODE]
+[--second-look]``
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from ocfn.refine import ON_REJECT, RefineParams  # noqa: E402
 STAGES = (
     ("SGBM", "compute_disparity_full_width"),
     ("refinement", "refine_with_mask"),
+    ("second look", "second_look"),
     ("verification", "distinct_matches"),
     ("working range", "within_working_range"),
     ("cleaning", "remove_small_regions"),
@@ -69,12 +72,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="*", help="scene folder names (default: all)")
     ap.add_argument("--on-reject", choices=ON_REJECT, default=RefineParams().on_reject)
+    ap.add_argument("--second-look", action="store_true",
+                    help="with the refinement's second look (ocfn.refine.second_look)")
     args = ap.parse_args(argv)
     dirs = mb.scene_dirs(args.scenes)
     if dirs is None:
         return 2
-    options = PipelineOptions(refinement=RefineParams(on_reject=args.on_reject))
-    names = [stage for stage, _ in STAGES]
+    options = PipelineOptions(refinement=RefineParams(on_reject=args.on_reject,
+                                                      second_look=args.second_look))
+    names = [stage for stage, _ in STAGES if args.second_look or stage != "second look"]
     scores: dict[str, list[tuple[float, float, float]]] = {n: [] for n in names}
     removed_right: dict[str, list[float]] = {n: [] for n in names[1:]}
     for d in dirs:

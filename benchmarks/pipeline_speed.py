@@ -13,7 +13,8 @@ straightforward implementation of eq. 3–8 that interpolates with
 ``scipy.interpolate.griddata(method="linear")`` against :func:`ocfn.fusion.fuse`, with their
 agreement (max and RMS difference, mm).
 
-Run: ``.venv/bin/python benchmarks/pipeline_speed.py [--repeat 5] [--skip-griddata]``
+Run: ``.venv/bin/python benchmarks/pipeline_speed.py [--repeat 5] [--skip-griddata]
+[--second-look]`` (the last adds a configuration with the refinement's second look)
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from ocfn.fusion import confidence_map, fuse
 from ocfn.interpolate import fill_holes
 from ocfn.mono import GuidedPrior
 from ocfn.pipeline import PipelineOptions, run_pipeline
+from ocfn.refine import RefineParams
 
 SIZE = 1200
 F_PX = 4401.6
@@ -161,6 +163,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5, help="runs per configuration (best kept)")
     parser.add_argument("--skip-griddata", action="store_true", help="skip the 15 s reference")
+    parser.add_argument("--second-look", action="store_true",
+                        help="also time the refinement's second look (RefineParams.second_look)")
     parser.add_argument(
         "--skip-shuffled", action="store_true", help="skip the griddata rerun on shuffled points"
     )
@@ -175,11 +179,14 @@ def main() -> None:
         "guided, no refine": PipelineOptions(mono="guided", refine=False),
         "guided + refine": PipelineOptions(mono="guided", refine=True),
     }
+    if args.second_look:
+        configurations["+ second look"] = PipelineOptions(
+            mono="guided", refine=True, refinement=RefineParams(second_look=True))
     table = {}
     results = {}
     for name, options in configurations.items():
         table[name], results[name] = _best_timings(frame, cal, options, args.repeat)
-    stages = list(next(iter(table.values())))
+    stages = list(dict.fromkeys(stage for t in table.values() for stage in t))
     print(
         f"\nper-stage time, ms (best of {args.repeat} runs; fusion mode "
         f"{configurations['guided + refine'].fusion})"

@@ -130,6 +130,12 @@ def register(subparsers) -> None:
         "(SGBM's value); summary.json's refined_fraction says how many were refined "
         f"(default {DEFAULT_ON_REJECT})")
     parser.add_argument(
+        "--second-look", action="store_true",
+        help="refine the pixels the refinement left unrefined once more, on the views without "
+        "its pre-blur: a denser disparity and depth map on real views (answers, not "
+        "measurements; summary.json's second_look_fraction says how many), at the cost of a "
+        "second refinement (default off)")
+    parser.add_argument(
         "--plane-fill", action="store_true",
         help="fill each hole whose stereo all round it lies on one plane with that plane (parts "
         "made of planes; summary.json's plane_filled_fraction says how much; default off: the "
@@ -228,7 +234,8 @@ def run_depth(args: argparse.Namespace) -> int:
             depth_range_mm=args.depth_range,
             min_region_px=args.min_region_px,
             refine=not args.no_refine,
-            refinement=RefineParams(on_reject=args.on_reject),
+            refinement=RefineParams(on_reject=args.on_reject,
+                                    second_look=args.second_look),
             bit_depth=args.bit_depth,
             plane_fill=args.plane_fill,
             veil=not args.no_veil,

@@ -53,7 +53,7 @@ from ocfn.mono import load_mono
 from ocfn.options import PipelineOptions
 from ocfn.planefill import MIN_PLANE_FILL_PX
 from ocfn.rectify import StereoGeometry, get_rectifier, rectified_geometry
-from ocfn.refine import prefilter_pair, refine_with_mask
+from ocfn.refine import prefilter_pair, refine_with_mask, second_look
 from ocfn.stages import bit_depth, judge, search_range
 from ocfn.stereo import compute_disparity_full_width, within_working_range
 from ocfn.trust import assess, edge_fraction
@@ -77,7 +77,10 @@ class DepthResult:
     -> seconds and ``total``; ``valid_fraction`` of pixels with stereo depth; ``R1`` (3, 3) and
     ``P1`` (3, 4) of the rectified left camera; ``warnings``; ``refined`` (H, W) bool, the
     pixels whose disparity is the sub-pixel refinement's estimate (the others keep SGBM's value:
-    :meth:`measured_stereo_depth` leaves them out); ``plane_filled_fraction`` the share of the
+    :meth:`measured_stereo_depth` leaves them out); ``second_look`` (H, W) bool or None, the
+    pixels whose disparity is the refinement's second look without the pre-blur
+    (:attr:`ocfn.refine.RefineParams.second_look`: answers, not measurements, so never in
+    ``refined``; None when it did not run); ``plane_filled_fraction`` the share of the
     view that :attr:`PipelineOptions.plane_fill` filled with its holes' rim planes.
     """
 
@@ -99,6 +102,7 @@ class DepthResult:
     depth_range: dict | None = None
     checks: dict = field(default_factory=dict)
     refined: np.ndarray | None = None
+    second_look: np.ndarray | None = None
     plane_filled_fraction: float = 0.0
     veil: dict | None = None
 
@@ -152,6 +156,8 @@ class DepthResult:
             "valid_fraction": self.valid_fraction,
             "refined_fraction": (float(self.refined.mean()) if self.refined is not None
                                  else None),
+            "second_look_fraction": (float(self.second_look.mean())
+                                     if self.second_look is not None else None),
             "plane_fill": self.options.plane_fill,
             "plane_filled_fraction": self.plane_filled_fraction,
             "blind_columns_px": self.blind_columns(),
@@ -318,12 +324,18 @@ def _run(
     log.debug("views pre-filtered once for the refinement and the verification: %s",
               views is not None)
     refined = np.zeros(disparity.shape, bool)
+    looked = None
     if options.refine:
+        start_disparity = disparity
         disparity, refined = (refine_with_mask(*views, disparity, refinement, prefiltered=True,
                                                raw_right=right)
                               if views is not None
                               else refine_with_mask(left, right, disparity, refinement))
     t = lap("refine", t)
+    if options.refine and refinement.second_look:  # the unrefined pixels, without the pre-blur
+        disparity, looked = second_look(left, right, start_disparity, disparity, refined,
+                                        refinement)
+        t = lap("second_look", t)
     if verify is not None:
         disparity = (distinct_matches(*views, disparity, verify, prefiltered=True)
                      if views is not None
@@ -336,6 +348,8 @@ def _run(
     valid = np.isfinite(stereo_depth)
     disparity[~valid] = np.nan  # d + doffs <= 0 has no depth either
     refined &= valid
+    if looked is not None:
+        looked &= valid
     if options.refine and refined.sum() < valid.sum():  # some answers kept a start value
         # the refined pixels are cleaned as a map of their own: an island of them joined to
         # the rest only through kept start values is what the cleaning drops without them
@@ -346,6 +360,7 @@ def _run(
     common: dict[str, Any] = dict(
         disparity=disparity,
         refined=refined,
+        second_look=looked,
         rectified_left=left,
         valid_fraction=valid_fraction,
         R1=R1,

@@ -58,7 +58,9 @@ pixels where nothing fits: no clean window holds them, the estimate moves by mor
 NaN (``on_reject="nan"``, the default), keep their SGBM value (``"start"``: except where the
 pixel matches nothing or its match leaves the view) or keep it everywhere (``"keep"``);
 :func:`refine_with_mask` returns which pixels hold the refinement's own estimate. Pixels
-without an SGBM disparity stay NaN (the left-right mask is kept).
+without an SGBM disparity stay NaN (the left-right mask is kept). :func:`second_look` refines
+the pixels left unrefined once more on the views without the pre-blur (``second_look``, off by
+default): answers for the depth map, not measurements.
 
 Occlusions. A pixel whose 3×3 neighbourhood leaves residuals far above the image's noise
 (Tukey weights, ``robust``) matches nothing: visible in one view only, or its window mixes two
@@ -74,9 +76,9 @@ the spline is :mod:`ocfn.bspline`, the strip pool :mod:`ocfn.pool`.
 
 from __future__ import annotations
 
-from ocfn.refine.driver import refine_disparity, refine_with_mask
+from ocfn.refine.driver import refine_disparity, refine_with_mask, second_look
 from ocfn.refine.params import ON_REJECT, RefineParams
 from ocfn.refine.prefilter import prefilter, prefilter_pair
 
 __all__ = ["ON_REJECT", "RefineParams", "prefilter", "prefilter_pair", "refine_disparity",
-           "refine_with_mask"]
+           "refine_with_mask", "second_look"]

@@ -10,6 +10,7 @@ weights (``weigh``) and the window fit (``update``), and last the acceptance tes
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 
@@ -32,7 +33,7 @@ from ocfn.refine.moments import WindowMoments, compact_plane, solve_plane, windo
 from ocfn.refine.params import RefineParams
 from ocfn.refine.prefilter import prepare, warped_kernels, warped_prefilter
 
-__all__ = ["refine_disparity", "refine_with_mask"]
+__all__ = ["refine_disparity", "refine_with_mask", "second_look"]
 
 log = logging.getLogger(__name__)
 
@@ -611,3 +612,53 @@ def refine_with_mask(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                   100.0 * np.count_nonzero(run.ok) / max(int(np.count_nonzero(run.valid)), 1),
                   run.scale, time.perf_counter() - began)
     return out, refined
+
+
+def second_look(left: np.ndarray, right: np.ndarray, start: np.ndarray, disparity: np.ndarray,
+                refined: np.ndarray, params: RefineParams = _DEFAULTS
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Refine again, without the pre-blur, the pixels a first refinement did not refine.
+
+    :func:`refine_with_mask` runs once more from the same start on the views with
+    ``params.sigma`` set to 0 (the high-pass kept), and every valid start pixel the first run
+    did not refine and this one does takes this one's estimate
+    (:attr:`~ocfn.refine.RefineParams.second_look`). The first run's estimates are kept as they
+    are, bit for bit.
+
+    Parameters
+    ----------
+    left, right : ndarray, shape (H, W)
+        The rectified views, not pre-filtered (as :func:`refine_with_mask` takes them).
+    start : ndarray, shape (H, W), float, px
+        The start both runs refine (SGBM's disparity), NaN where unknown.
+    disparity, refined : ndarray, shape (H, W)
+        The first run's result (:func:`refine_with_mask`).
+    params : RefineParams
+        The first run's settings; the second run uses them with ``sigma`` 0.
+
+    Returns
+    -------
+    disparity : ndarray, shape (H, W), float32, px
+        ``disparity`` with the second look's estimates where the first run had none of its own.
+    looked : ndarray, shape (H, W), bool
+        The pixels that took the second look's estimate (disjoint from ``refined``).
+    """
+    disparity = np.asarray(disparity, dtype=np.float32)
+    refined = np.asarray(refined, dtype=bool)
+    start = np.asarray(start, dtype=np.float32)
+    if not (start.shape == disparity.shape == refined.shape):
+        raise FrameError(f"second_look needs equal shapes, got start {start.shape}, disparity "
+                         f"{disparity.shape}, refined {refined.shape}")
+    pending = np.isfinite(start) & ~refined
+    if params.sigma == 0 or not pending.any():  # the first run was the unblurred one
+        return disparity.copy(), np.zeros(disparity.shape, bool)
+    began = time.perf_counter()
+    unblurred = dataclasses.replace(params, sigma=0.0, second_look=False)
+    again, done = refine_with_mask(left, right, start, unblurred)
+    looked = pending & done
+    out = disparity.copy()
+    out[looked] = again[looked]
+    log.debug("second_look: %.1f %% of the %d px the first run left unrefined refined without "
+              "the pre-blur, %.3f s", 100.0 * np.count_nonzero(looked) / pending.sum(),
+              int(pending.sum()), time.perf_counter() - began)
+    return out, looked

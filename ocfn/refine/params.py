@@ -88,6 +88,20 @@ class RefineParams:
         ``"start"`` brings back SGBM's mismatches on the weakly textured far cards into the
         fused map, on which the cards are found: the card test's largest error rose from 0.04 %
         to 0.18 %. Hence the default.
+    second_look : bool
+        Refine once more, on the views without the pre-blur (``sigma`` 0), the valid pixels
+        this refinement did not refine, and give those it then refines its estimate
+        (:func:`~ocfn.refine.second_look`; :func:`ocfn.pipeline.run_pipeline` calls it). The
+        pre-blur lowers the interpolation's bias on the noise floor (the fronto-parallel bias
+        of ``benchmarks/subpixel_bias.py``), but on real views its data term moves many right
+        SGBM matches by more than ``max_change``, and it blurs away fine grain that the
+        unblurred views still match. The pixels of the second look are answers, not
+        measurements: they keep ``refined`` False, so
+        :meth:`ocfn.pipeline.DepthResult.measured_stereo_depth` leaves them out, and the
+        fusion uses them. Off by default: it refines the view a second time (on the
+        1200 × 1200 speed scene 175 ms more, after the refinement's 149 ms), and on the
+        rig's plain surfaces it answers some of SGBM's mismatches. Measured in
+        ``docs/stereo.md`` ("A second look without the pre-blur").
     """
 
     iterations: int = 2
@@ -105,6 +119,7 @@ class RefineParams:
     warp_step: float | None = 0.1
     warp_from: float = 0.15
     on_reject: str = DEFAULT_ON_REJECT
+    second_look: bool = False
 
     @property
     def reach_px(self) -> int:

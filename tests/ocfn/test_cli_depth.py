@@ -166,6 +166,24 @@ def test_on_reject_start_answers_more_and_says_how_many_are_refined(files, tmp_p
     assert bad.value.code == 2
 
 
+def test_second_look_is_off_by_default_and_says_how_much_it_answered(files, tmp_path):
+    folder, _ = files
+    common = ("--left", folder / "left.png", "--right", folder / "right.png",
+              "--calib", folder / "calibration.json", "--depth-range", "220,320", "--mono", "none")
+    assert _run(*common, "--out", tmp_path / "plain") == 0
+    assert _run(*common, "--out", tmp_path / "looked", "--second-look") == 0
+    plain = json.loads((tmp_path / "plain" / "summary.json").read_text())
+    looked = json.loads((tmp_path / "looked" / "summary.json").read_text())
+    assert plain["second_look_fraction"] is None and "second_look" not in plain["timings_s"]
+    assert 0 <= looked["second_look_fraction"] < looked["valid_fraction"]
+    assert looked["timings_s"]["second_look"] > 0
+    # its answers are not refined pixels; nearly every answer is one or the other (the rest:
+    # refined islands joined to the others only through the second look's answers, which the
+    # cleaning of the refined pixels alone drops from them)
+    both = looked["refined_fraction"] + looked["second_look_fraction"]
+    assert looked["valid_fraction"] * 0.99 < both <= looked["valid_fraction"]
+
+
 def test_plane_fill_is_off_by_default_and_says_how_much_it_filled(files, tmp_path):
     folder, _ = files
     common = ("--left", folder / "left.png", "--right", folder / "right.png",
