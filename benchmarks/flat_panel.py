@@ -17,7 +17,7 @@ sigma by distance to the nearest pixel without a refined depth. Targets (issue 9
 plane residual <= 50 µm RMS, < 0.1 % of the pixels beyond 5 sigma.
 
 Run: ``.venv/bin/python benchmarks/flat_panel.py [--window 9] [--seeds 1 2] [--refine NAME=VALUE]
-[--vary KEY=VALUE]``
+[--verify NAME=VALUE] [--vary KEY=VALUE]``
 """
 
 from __future__ import annotations
@@ -31,15 +31,16 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_settings  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs=2, default=(1, 2))
     ap.add_argument("--window", type=int, default=None, help="refinement window (default: its own)")
-    ap.add_argument("--refine", action="append", default=[], metavar="NAME=VALUE",
-                    help="another RefineParams setting (a Python literal; repeatable), e.g. "
-                         "warp_step=None")
+    bench_settings.add_arguments(ap)
     ap.add_argument("--vary", action="append", default=[], metavar="KEY=VALUE",
                     help="a change to the scene (the rig's vary: dotted key, Python literal; "
                          "repeatable), e.g. panel.texture.texel_mm=0.0075")
@@ -48,11 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     from ocfn.measure import fit_plane
     from ocfn.pipeline import PipelineOptions, run_pipeline
     from ocfn.refine import RefineParams
+    from ocfn.verify import VerifyParams
 
-    settings = dict(item.split("=", 1) for item in args.refine)
-    refinement = RefineParams(**{k: ast.literal_eval(v) for k, v in settings.items()},
-                              **({} if args.window is None else {"window": args.window}))
-    options = PipelineOptions(depth_range_mm=(180.0, 250.0), refinement=refinement)
+    refinement = bench_settings.build(RefineParams, args.refine, "refine",
+                                      **({} if args.window is None else {"window": args.window}))
+    verify = bench_settings.build(VerifyParams, args.verify, "verify")
+    options = PipelineOptions(depth_range_mm=(180.0, 250.0), refinement=refinement,
+                              verify=verify)
     vary = {k: ast.literal_eval(v) for k, v in (item.split("=", 1) for item in args.vary)}
     errors, fits, last = [], [], None
     for seed in args.seeds:

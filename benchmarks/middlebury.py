@@ -36,7 +36,7 @@ fills each hole whose stereo rim is one plane with that plane (:mod:`ocfn.planef
 default).
 
 Run: ``.venv/bin/python benchmarks/middlebury.py [--scenes NAME ...] [--on-reject MODE]
-[--plane-fill]``
+[--second-look] [--plane-fill] [--refine NAME=VALUE] [--verify NAME=VALUE]``
 """
 
 from __future__ import annotations
@@ -59,6 +59,10 @@ from ocfn.calibration import Calibration  # noqa: E402
 from ocfn.io import read_pfm  # noqa: E402
 from ocfn.pipeline import PipelineOptions, run_pipeline_rectified  # noqa: E402
 from ocfn.refine import ON_REJECT, RefineParams  # noqa: E402
+from ocfn.verify import VerifyParams  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_settings  # noqa: E402
 
 
 def data_dir() -> Path:
@@ -238,13 +242,16 @@ def main(argv: list[str] | None = None) -> int:
                     "(ocfn.refine.second_look)")
     ap.add_argument("--plane-fill", action="store_true",
                     help="fill holes whose stereo rim is one plane with it (ocfn.planefill)")
+    bench_settings.add_arguments(ap)
     args = ap.parse_args(argv)
     dirs = scene_dirs(args.scenes)
     if dirs is None:
         return 2
+    refinement = bench_settings.build(RefineParams, args.refine, "refine",
+                                      on_reject=args.on_reject, second_look=args.second_look)
     options = PipelineOptions(refine=not args.no_refine, plane_fill=args.plane_fill,
-                              refinement=RefineParams(on_reject=args.on_reject,
-                                                      second_look=args.second_look))
+                              refinement=refinement,
+                              verify=bench_settings.build(VerifyParams, args.verify, "verify"))
     cols = " | ".join(f"{m + ' bad2':>14s} {'dens':>5s} {'MAE':>5s}" for m in METHODS)
     print(f"{'scene':22s} | {cols} | {'pfm bg-fill':>11s} {'t[s]':>5s}")
     rows = []

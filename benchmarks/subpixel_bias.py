@@ -21,7 +21,8 @@ level; once refined from SGBM's start, once with :func:`ocfn.refine.slant_start.
 refine_with_slant_start` (SGBM on a right view stretched by 2 along x as a second start: at
 0.5 px/px along x SGBM's own start fails).
 
-Run: ``.venv/bin/python benchmarks/subpixel_bias.py [--size 1200] [--seeds 2] [--no-slanted]``
+Run: ``.venv/bin/python benchmarks/subpixel_bias.py [--size 1200] [--seeds 2] [--no-slanted]
+[--refine NAME=VALUE]``
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_settings  # noqa: E402
 
 from ocfn.rectify import StereoGeometry  # noqa: E402
 from ocfn.refine import RefineParams, refine_disparity  # noqa: E402
@@ -180,11 +184,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="read noise levels, %% of full scale")
     ap.add_argument("--no-slanted", action="store_true", help="skip the slanted planes")
     ap.add_argument("--no-fronto", action="store_true", help="skip the fronto-parallel planes")
+    bench_settings.add_arguments(ap, verify=False)
     args = ap.parse_args(argv)
     n = args.size
     search = disparity_range(GEOMETRY)  # the product's default working range, 150-500 mm
     core = (slice(20, -20), slice(search.max_disparity + 10, -20))
-    params = RefineParams()
+    params = bench_settings.build(RefineParams, args.refine, "refine")
     fracs = np.round(np.arange(0.0, 1.0, 0.1), 1)
     t_sgbm, t_ref = [], []
     print(f"views {n}x{n} px, SGBM search {search.min_disparity}..{search.max_disparity} px, "
