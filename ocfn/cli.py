@@ -136,6 +136,11 @@ def register(subparsers) -> None:
         "measurements; summary.json's second_look_fraction says how many), at the cost of a "
         "second refinement (default off)")
     parser.add_argument(
+        "--normalise", action="store_true",
+        help="equalise each view's local contrast before the refinement and the verification "
+        "(the zero-mean normalised SSD): more answers on views that differ in exposure or "
+        "shading; on the card rig it costs accuracy (default off)")
+    parser.add_argument(
         "--plane-fill", action="store_true",
         help="fill each hole whose stereo all round it lies on one plane with that plane (parts "
         "made of planes; summary.json's plane_filled_fraction says how much; default off: the "
@@ -218,6 +223,7 @@ def run_depth(args: argparse.Namespace) -> int:
     from ocfn.errors import OcfnError
     from ocfn.pipeline import PipelineOptions
     from ocfn.refine import RefineParams
+    from ocfn.verify import VerifyParams
 
     rectified = args.left is not None or args.right is not None
     if rectified and (args.left is None or args.right is None):
@@ -235,7 +241,8 @@ def run_depth(args: argparse.Namespace) -> int:
             min_region_px=args.min_region_px,
             refine=not args.no_refine,
             refinement=RefineParams(on_reject=args.on_reject,
-                                    second_look=args.second_look),
+                                    second_look=args.second_look, normalise=args.normalise),
+            verify=VerifyParams(normalise=args.normalise),
             bit_depth=args.bit_depth,
             plane_fill=args.plane_fill,
             veil=not args.no_veil,

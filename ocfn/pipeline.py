@@ -318,8 +318,10 @@ def _run(
     # the refinement and the verification pre-filter the views alike: filter once when they can
     views: tuple[np.ndarray, np.ndarray] | None = None
     if (options.refine and verify is not None
-            and (refinement.sigma, refinement.highpass) == (verify.sigma, verify.highpass)):
-        views = prefilter_pair(left, right, sigma=verify.sigma, highpass=verify.highpass)
+            and (refinement.sigma, refinement.highpass, refinement.normalise)
+            == (verify.sigma, verify.highpass, verify.normalise)):
+        views = prefilter_pair(left, right, sigma=verify.sigma, highpass=verify.highpass,
+                               normalise=verify.normalise)
     t = lap("prefilter", t)
     log.debug("views pre-filtered once for the refinement and the verification: %s",
               views is not None)

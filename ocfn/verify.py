@@ -65,12 +65,16 @@ class VerifyParams:
         Gaussian pre-blur of both views, px (as the refinement's).
     highpass : int
         Side of the box whose local mean is removed from both views, px (odd, 0 disables).
+    normalise : bool
+        Local contrast equalised after the high-pass (as the refinement's ``normalise``,
+        :func:`ocfn.refine.prefilter`; off by default).
     """
 
-    __slots__ = ("window", "shifts_px", "max_ratio", "sigma", "highpass")
+    __slots__ = ("window", "shifts_px", "max_ratio", "sigma", "highpass", "normalise")
 
     def __init__(self, *, window: int = 21, shifts_px: tuple[int, ...] = (3,),
-                 max_ratio: float = 0.95, sigma: float = 1.0, highpass: int = 15) -> None:
+                 max_ratio: float = 0.95, sigma: float = 1.0, highpass: int = 15,
+                 normalise: bool = False) -> None:
         if not isinstance(window, int) or window < 1 or window % 2 == 0:
             raise ValueError(f"window must be an odd integer >= 1 px, got {window!r}")
         shifts = tuple(int(k) for k in shifts_px)
@@ -87,10 +91,14 @@ class VerifyParams:
         self.max_ratio = float(max_ratio)
         self.sigma = float(sigma)
         self.highpass = int(highpass)
+        if not isinstance(normalise, bool):
+            raise ValueError(f"normalise must be true or false, got {normalise!r}")
+        self.normalise = normalise
 
     def __repr__(self) -> str:
         return (f"VerifyParams(window={self.window}, shifts_px={self.shifts_px}, "
-                f"max_ratio={self.max_ratio}, sigma={self.sigma}, highpass={self.highpass})")
+                f"max_ratio={self.max_ratio}, sigma={self.sigma}, highpass={self.highpass}, "
+                f"normalise={self.normalise})")
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, VerifyParams) and repr(self) == repr(other)
@@ -126,7 +134,7 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     params : VerifyParams, optional
     prefiltered : bool
         The views are already :func:`ocfn.refine.prefilter` ed with ``params.sigma`` and
-        ``params.highpass`` (float32), e.g. shared with the refinement.
+        ``params.highpass`` (and ``params.normalise``; float32), e.g. shared with the refinement.
 
     Returns
     -------
@@ -148,7 +156,8 @@ def match_ratio(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
                 raise FrameError(f"{name}: a prefiltered view must be 2-D float32, got "
                                  f"{view.dtype} {view.shape}")
     else:
-        L, R = prefilter_pair(left, right, sigma=params.sigma, highpass=params.highpass)
+        L, R = prefilter_pair(left, right, sigma=params.sigma, highpass=params.highpass,
+                              normalise=params.normalise)
     if L.shape != R.shape or L.shape != disparity.shape:
         raise FrameError(f"match verification needs equal shapes, got left {L.shape}, right "
                          f"{R.shape}, disparity {disparity.shape}")

@@ -408,6 +408,8 @@ class _Refinement:
             self.bin[ys, xs] = len(self.warped)
             gauss, box = warped_kernels(gx, gy, sigma=params.sigma, highpass=params.highpass)
             pad = sum(k.shape[0] // 2 for k in (gauss, box) if k is not None)
+            if box is not None and params.normalise:  # the contrast's box on top
+                pad += box.shape[0] // 2
             # the rows and the right view's columns the bin's matches use, filtered with a
             # margin for the kernels and the spline's prefilter (exact away from its edges)
             lo, hi = int(ys.min()), int(ys.max()) + 1
@@ -416,7 +418,7 @@ class _Refinement:
             c1 = min(int(np.ceil(right_x.max() + reach)) + pad + bspline.REACH, self.w)
             a0, a1 = max(lo - pad, 0), min(hi + pad, self.h)
             view = warped_prefilter(self.raw_right[a0:a1, c0:c1], gx, gy, sigma=params.sigma,
-                                    highpass=params.highpass)
+                                    highpass=params.highpass, normalise=params.normalise)
             self.warped.append((lo, c0, int(xs.min()), int(xs.max()) + 1,
                                 bspline.coefficients(view[lo - a0:hi - a0])))
         if not self.warped:
@@ -559,7 +561,7 @@ def refine_with_mask(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     params : RefineParams
     prefiltered : bool
         ``left`` and ``right`` are already :func:`~ocfn.refine.prefilter` ed with
-        ``params.sigma`` and ``params.highpass`` (float32), e.g. by
+        ``params.sigma``, ``params.highpass`` and ``params.normalise`` (float32), e.g. by
         :func:`~ocfn.refine.prefilter_pair`, to share the work with
         :func:`ocfn.verify.distinct_matches`.
     raw_right : ndarray, shape (H, W), optional

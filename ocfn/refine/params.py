@@ -25,6 +25,17 @@ class RefineParams:
         Gaussian pre-blur of both views, px (0 disables).
     highpass : int
         Side of the box whose local mean is subtracted from both views, px (0 disables).
+    normalise : bool
+        With ``highpass``: each pre-filtered view divided by its own root mean square over
+        the same box (:func:`~ocfn.refine.prefilter.equalise_contrast`), so that the data term
+        is the zero-mean normalised SSD of image correlation (Ncorr, DICe), blind to a contrast
+        that varies slowly between the views (exposure, vignetting, shading). Off by default:
+        on the 25 Middlebury scenes it answers more (``disparity.pfm`` bad-2.0 53.44 -> 46.58 %),
+        but it gives the low-contrast parts of a window as much weight as its texture, and on
+        the virtual rig's cards the depth error grows (median 0.020 -> 0.033 mm) and the stated
+        uncertainty covers fewer card depths (54 of 54 -> 48 of 54, ``benchmarks/coverage.py``).
+        Set ``VerifyParams(normalise=...)`` alike, so that both share one pre-filtering.
+        Measured in ``docs/stereo.md`` ("Local contrast equalisation").
     max_change : float
         Largest accepted move away from the SGBM disparity, px (0.5: where SGBM found the right
         match its sub-pixel error is below half a pixel; a larger move is another minimum).
@@ -82,8 +93,9 @@ class RefineParams:
         use those alone (:meth:`ocfn.pipeline.DepthResult.measured_stereo_depth`), so a kept
         start value never enters one; the fusion uses every answer. Measured
         (``benchmarks/middlebury.py --on-reject``, 25 real Middlebury scenes, a hole counted
-        as bad): ``"nan"`` answers 47.9 % of the pixels (bad-2.0 53.3 %, mean error on the
-        answered 0.54 px; fused map bad-2.0 23.8 %), ``"start"`` 63.8 % (39.3 %, 0.77 px;
+        as bad; before the contrast equalisation, ``normalise``): ``"nan"`` answers 47.9 % of
+        the pixels (bad-2.0 53.3 %, mean error on the answered 0.54 px; fused map bad-2.0
+        23.8 %), ``"start"`` 63.8 % (39.3 %, 0.77 px;
         19.0 %), ``"keep"`` 77.1 % (28.4 %, 1.10 px; 17.3 %). On the virtual rig's cards
         ``"start"`` brings back SGBM's mismatches on the weakly textured far cards into the
         fused map, on which the cards are found: the card test's largest error rose from 0.04 %
@@ -108,6 +120,7 @@ class RefineParams:
     window: int = 9
     sigma: float = 1.0
     highpass: int = 15
+    normalise: bool = False
     max_change: float = 0.5
     min_texture: float = 1e-3
     tol: float = 1e-4
@@ -145,6 +158,9 @@ class RefineParams:
             raise ValueError(f"warp_step must be > 0 or None, got {self.warp_step}")
         if self.model not in ("affine", "constant"):
             raise ValueError(f"model must be 'affine' or 'constant', got {self.model!r}")
+        if not isinstance(self.normalise, bool) or not isinstance(self.second_look, bool):
+            raise ValueError(f"normalise and second_look must be true or false, got "
+                             f"{self.normalise!r} and {self.second_look!r}")
         if self.on_reject not in ON_REJECT:
             raise ValueError(f"on_reject must be one of {', '.join(map(repr, ON_REJECT))}, "
                              f"got {self.on_reject!r}")

@@ -1,5 +1,6 @@
-"""The refinement's pre-filter: a light blur and local-mean removal, alike on both views or, on
-a slanted surface, with the right view's kernels following the slant's warp."""
+"""The refinement's pre-filter: a light blur, local-mean removal and (optionally) local-contrast
+equalisation, alike on both views or, on a slanted surface, with the right view's kernels
+following the slant's warp."""
 
 from __future__ import annotations
 
@@ -14,12 +15,14 @@ from ocfn.image import grey
 from ocfn.pool import shared_pool
 from ocfn.refine.params import RefineParams
 
-__all__ = ["prefilter", "prefilter_pair", "prepare", "warped_kernels", "warped_prefilter"]
+__all__ = ["equalise_contrast", "prefilter", "prefilter_pair", "prepare", "warped_kernels",
+           "warped_prefilter"]
 
 
 def prefilter(image: np.ndarray, *, sigma: float = 1.0, highpass: int = 15,
-              name: str = "view") -> np.ndarray:
-    """The refinement's pre-filter of one view: grey float32, Gaussian blur, local mean removed.
+              normalise: bool = False, name: str = "view") -> np.ndarray:
+    """The refinement's pre-filter of one view: grey float32, Gaussian blur, local mean removed
+    and, with ``normalise``, the local contrast equalised.
 
     Parameters
     ----------
@@ -29,6 +32,10 @@ def prefilter(image: np.ndarray, *, sigma: float = 1.0, highpass: int = 15,
         Gaussian pre-blur, px (0 disables).
     highpass : int
         Side of the box whose local mean is subtracted, px (0 disables).
+    normalise : bool
+        With ``highpass``: divide the result by its own root mean square over the same box,
+        so that the data term is the zero-mean normalised SSD of image correlation, blind to a
+        contrast (gain) that varies slowly between the views (:func:`equalise_contrast`).
     name : str
         What to call the image in error messages.
 
@@ -52,7 +59,35 @@ def prefilter(image: np.ndarray, *, sigma: float = 1.0, highpass: int = 15,
         out = cv2.GaussianBlur(out, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
     if highpass:
         out -= cv2.blur(out, (highpass, highpass), borderType=cv2.BORDER_REFLECT)
+        if normalise:
+            out = equalise_contrast(out, highpass)
     return out
+
+
+#: the local RMS is floored at this fraction of the view's own (a view flat over a box)
+_FLAT = 1e-3
+
+
+def equalise_contrast(filtered: np.ndarray, box: int | np.ndarray) -> np.ndarray:
+    """``filtered`` (zero-mean over ``box``) over its local root mean square, float32.
+
+    The root mean square over the ``box`` (its side in px, or a normalised kernel such as
+    :func:`warped_kernels`' box), floored at ``_FLAT`` of the whole view's: the result has unit
+    contrast everywhere the view has any, so two views that differ by a gain varying slowly
+    against the box come out alike.
+    """
+    power = np.square(filtered)
+    if isinstance(box, np.ndarray):
+        local = cv2.filter2D(power, cv2.CV_32F, box, borderType=cv2.BORDER_REFLECT)
+    else:
+        local = cv2.blur(power, (box, box), borderType=cv2.BORDER_REFLECT)
+    whole = float(np.mean(power, dtype=np.float64))
+    if whole <= 0:
+        return filtered
+    np.maximum(local, np.float32(_FLAT ** 2 * whole), out=local)
+    np.sqrt(local, out=local)
+    np.divide(filtered, local, out=local)
+    return local
 
 
 def _to_left(u: np.ndarray, v: np.ndarray, slope_x: float, slope_y: float
@@ -115,13 +150,14 @@ def warped_kernels(slope_x: float, slope_y: float, *, sigma: float = 1.0, highpa
 
 
 def warped_prefilter(image: np.ndarray, slope_x: float, slope_y: float, *, sigma: float = 1.0,
-                     highpass: int = 15, name: str = "view") -> np.ndarray:
+                     highpass: int = 15, normalise: bool = False,
+                     name: str = "view") -> np.ndarray:
     """The right view pre-filtered with :func:`warped_kernels` of the slope (float32).
 
-    The same blur and local-mean removal as :func:`prefilter`, each kernel mapped through the
-    warp of a plane with slopes ``slope_x`` (∂d/∂x) and ``slope_y`` (∂d/∂y), px/px. At zero
-    slope it is :func:`prefilter` to float32 rounding (a direct 2-D filter, not separable
-    passes).
+    The same blur, local-mean removal and contrast equalisation as :func:`prefilter`, each
+    kernel mapped through the warp of a plane with slopes ``slope_x`` (∂d/∂x) and ``slope_y``
+    (∂d/∂y), px/px. At zero slope it is :func:`prefilter` to float32 rounding (a direct 2-D
+    filter, not separable passes).
     """
     out = prefilter(image, sigma=0.0, highpass=0, name=name)
     gauss, box = warped_kernels(slope_x, slope_y, sigma=sigma, highpass=highpass)
@@ -129,13 +165,17 @@ def warped_prefilter(image: np.ndarray, slope_x: float, slope_y: float, *, sigma
         out = cv2.filter2D(out, cv2.CV_32F, gauss, borderType=cv2.BORDER_REFLECT)
     if box is not None:
         out -= cv2.filter2D(out, cv2.CV_32F, box, borderType=cv2.BORDER_REFLECT)
+        if normalise:
+            out = equalise_contrast(out, box)
     return out
 
 
 def prefilter_pair(left: np.ndarray, right: np.ndarray, *, sigma: float = 1.0,
-                   highpass: int = 15) -> tuple[np.ndarray, np.ndarray]:
+                   highpass: int = 15, normalise: bool = False
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`prefilter` of both views (on two threads), for ``prefiltered=True`` callers."""
-    jobs = [shared_pool().submit(prefilter, image, sigma=sigma, highpass=highpass, name=name)
+    jobs = [shared_pool().submit(prefilter, image, sigma=sigma, highpass=highpass,
+                                 normalise=normalise, name=name)
             for image, name in ((left, "left view"), (right, "right view"))]
     return jobs[0].result(), jobs[1].result()
 
@@ -143,7 +183,8 @@ def prefilter_pair(left: np.ndarray, right: np.ndarray, *, sigma: float = 1.0,
 def prepare(image: np.ndarray, params: RefineParams, name: str, prefiltered: bool) -> np.ndarray:
     """``image`` pre-filtered with ``params``, or checked to be so already (``prefiltered``)."""
     if not prefiltered:
-        return prefilter(image, sigma=params.sigma, highpass=params.highpass, name=name)
+        return prefilter(image, sigma=params.sigma, highpass=params.highpass,
+                         normalise=params.normalise, name=name)
     image = np.asarray(image)
     if image.ndim != 2 or image.dtype != np.float32:
         raise FrameError(f"{name}: a prefiltered view must be 2-D float32, got {image.dtype} "

@@ -166,8 +166,10 @@ def refine_with_slant_start(left: np.ndarray, right: np.ndarray, disparity: np.n
         NaN where neither start was refined.
     """
     if views is None:
-        views = (prefilter(left, sigma=params.sigma, highpass=params.highpass, name="left view"),
+        views = (prefilter(left, sigma=params.sigma, highpass=params.highpass,
+                           normalise=params.normalise, name="left view"),
                  prefilter(right, sigma=params.sigma, highpass=params.highpass,
+                           normalise=params.normalise,
                            name="right view"))
     L, R = views
     first = refine_disparity(L, R, disparity, params, prefiltered=True, raw_right=right)

@@ -184,6 +184,20 @@ def test_second_look_is_off_by_default_and_says_how_much_it_answered(files, tmp_
     assert looked["valid_fraction"] * 0.99 < both <= looked["valid_fraction"]
 
 
+def test_normalise_changes_the_pre_filter_of_both_stages(files, tmp_path):
+    folder, truth = files
+    common = ("--left", folder / "left.png", "--right", folder / "right.png",
+              "--calib", folder / "calibration.json", "--depth-range", "220,320", "--mono", "none")
+    assert _run(*common, "--out", tmp_path / "plain") == 0
+    assert _run(*common, "--out", tmp_path / "equalised", "--normalise") == 0
+    plain = read_pfm(tmp_path / "plain" / "disparity.pfm")
+    equalised = read_pfm(tmp_path / "equalised" / "disparity.pfm")
+    both = np.isfinite(plain) & np.isfinite(equalised)
+    assert both.mean() > 0.3
+    assert not np.array_equal(plain[both], equalised[both])  # another data term ...
+    assert np.median(np.abs(plain[both] - equalised[both])) < 0.05  # ... the same surface
+
+
 def test_plane_fill_is_off_by_default_and_says_how_much_it_filled(files, tmp_path):
     folder, _ = files
     common = ("--left", folder / "left.png", "--right", folder / "right.png",

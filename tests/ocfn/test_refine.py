@@ -70,6 +70,48 @@ def test_gain_and_offset_between_views_do_not_bias(rng):
     assert abs(np.nanmean(refined[CORE]) - 20.37) < 0.01
 
 
+def test_a_contrast_falling_off_across_one_view_is_equalised(rng):
+    # vignetting-like: the right view's contrast falls by up to 80 % across it; the zero-mean
+    # normalised data term (normalise=True) keeps the per-pixel error at the noise
+    h, w, true = 100, 240, 20.37
+    tex = band_limited_texture(rng)
+    yy, xx = np.mgrid[:h, :w].astype(np.float64)
+    left_tex, right_tex = tex(xx, yy), tex(xx + true, yy)
+    sd = left_tex.std()
+    gain = 1.0 - 0.8 * (xx / w) ** 2
+    left = np.clip(np.round(2048 + left_tex / sd * 400 + rng.normal(0, 1, xx.shape)), 0, 4095)
+    right = np.clip(np.round(gain * (2048 + right_tex / sd * 400) + rng.normal(0, 1, xx.shape)),
+                    0, 4095)
+    left, right = left.astype(np.uint16), right.astype(np.uint16)
+    sgbm = compute_disparity(left, right, DisparityRange(16, 16))
+    err = {}
+    for normalise in (False, True):
+        refined = refine_disparity(left, right, sgbm, RefineParams(normalise=normalise))
+        err[normalise] = (refined - true)[CORE]
+    rms = {k: float(np.sqrt(np.nanmean(e ** 2))) for k, e in err.items()}
+    assert np.isfinite(err[True]).mean() > 0.99
+    assert rms[True] < 0.01 and rms[True] < 0.2 * rms[False], rms
+    assert abs(np.nanmean(err[True])) < 0.01
+
+
+def test_equalise_contrast_gives_unit_local_contrast(rng):
+    from ocfn.refine.prefilter import equalise_contrast, prefilter
+
+    tex = band_limited_texture(rng)
+    yy, xx = np.mgrid[:120, :160].astype(np.float64)
+    image = (2048 + 300 * tex(xx, yy) * (0.2 + xx / 160)).astype(np.float32)  # contrast ramp
+    plain = prefilter(image)  # normalise off by default
+    out = prefilter(image, normalise=True)
+    np.testing.assert_allclose(out, equalise_contrast(plain, 15), rtol=1e-6, atol=1e-6)
+    import cv2
+    local = np.sqrt(cv2.blur(out * out, (15, 15)))[20:-20, 20:-20]
+    assert np.abs(local - 1).max() < 0.3  # unit wherever the view has contrast
+    raw_local = np.sqrt(cv2.blur(plain * plain, (15, 15)))[20:-20, 20:-20]
+    assert raw_local.max() / raw_local.min() > 3  # the ramp it took out
+    flat = equalise_contrast(np.zeros((20, 20), np.float32), 15)
+    assert np.all(flat == 0)  # a view without contrast stays zero, no division by zero
+
+
 def test_mask_kept_and_bad_starts_rejected(rng):
     left, right = render(80, 160, 20.5, rng)
     start = np.full((80, 160), 20.4, np.float32)
@@ -119,6 +161,10 @@ def test_input_validation(rng):
         RefineParams(iterations=0)
     with pytest.raises(ValueError, match="on_reject"):
         RefineParams(on_reject="drop")
+    with pytest.raises(ValueError, match="normalise"):
+        RefineParams(normalise="on")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="second_look"):
+        RefineParams(second_look=1)  # type: ignore[arg-type]
 
 
 def banded_plane(rng):

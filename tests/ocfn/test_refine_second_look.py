@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from ocfn.errors import FrameError
 from ocfn.refine import RefineParams, refine_with_mask, second_look
 from ocfn.stereo import DisparityRange, compute_disparity
+from ocfn.verify import VerifyParams
 
 H, W = 96, 240
 TRUE_PX = 20.3
@@ -49,7 +52,9 @@ def pair(rng):
 
 
 # the texture test set so that the pre-blurred fine grain fails it and the unblurred passes
-PARAMS = RefineParams(min_texture=0.4)
+# (without the contrast equalisation, the default: it would lift the blurred grain's weak
+# contrast to the coarse texture's and hide the pre-blur's loss from the texture test)
+PARAMS = RefineParams(min_texture=0.4, normalise=False)
 FINE = (slice(12, -12), slice(SPLIT + 20, -12))
 COARSE = (slice(12, -12), slice(40, SPLIT - 10))
 
@@ -79,7 +84,7 @@ def test_nothing_to_look_at_returns_the_first_run(pair):
     left, right = pair
     start = compute_disparity(left, right, DisparityRange(16, 16))
     first, refined = refine_with_mask(left, right, start, PARAMS)
-    unblurred = RefineParams(min_texture=0.4, sigma=0.0)
+    unblurred = RefineParams(min_texture=0.4, normalise=False, sigma=0.0)
     out, looked = second_look(left, right, start, first, refined, unblurred)
     assert not looked.any()  # the first run had no pre-blur: a second would be the same
     np.testing.assert_array_equal(out, first)
@@ -110,7 +115,8 @@ def test_the_pipeline_keeps_the_second_look_out_of_measurements(pair):
         "R": np.eye(3).tolist(), "T": [-base_mm, 0.0, 0.0], "metadata": {}})
     near, far = f_px * base_mm / 40.0, f_px * base_mm / 8.0
     options = PipelineOptions(depth_range_mm=(near, far), min_region_px=50,
-                              refinement=RefineParams(min_texture=0.4, second_look=True))
+                              refinement=dataclasses.replace(PARAMS, second_look=True),
+                              verify=VerifyParams(normalise=False))
     result = run_pipeline_rectified(left, right, cal, options)
     assert result.second_look is not None and result.refined is not None
     assert result.second_look[FINE].mean() > 0.5
@@ -122,7 +128,8 @@ def test_the_pipeline_keeps_the_second_look_out_of_measurements(pair):
     assert summary["second_look_fraction"] == pytest.approx(result.second_look.mean())
     assert "second_look" in result.timings_s
     plain = run_pipeline_rectified(left, right, cal, PipelineOptions(
-        depth_range_mm=(near, far), min_region_px=50, refinement=RefineParams(min_texture=0.4)))
+        depth_range_mm=(near, far), min_region_px=50, refinement=PARAMS,
+        verify=VerifyParams(normalise=False)))
     assert plain.second_look is None and plain.summary()["second_look_fraction"] is None
     # the measured pixels are the same estimates; the match verification, whose windows now
     # also hold the second look's answers, decides a few of them differently

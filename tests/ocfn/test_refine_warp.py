@@ -18,6 +18,8 @@ ALIKE = RefineParams(warp_step=None)
 def test_warped_prefilter_at_zero_slope_is_the_prefilter(rng):
     image = (rng.random((80, 120)) * 4000).astype(np.float32)
     np.testing.assert_allclose(warped_prefilter(image, 0.0, 0.0), prefilter(image), atol=0.01)
+    np.testing.assert_allclose(warped_prefilter(image, 0.0, 0.0, normalise=True),
+                               prefilter(image, normalise=True), atol=1e-4)
     gauss, box = warped_kernels(0.3, -0.2)
     assert gauss is not None and box is not None
     assert gauss.sum() == pytest.approx(1.0, abs=1e-5) and box.sum() == pytest.approx(1.0, abs=1e-5)

@@ -98,6 +98,9 @@ def test_validation(rng):
         VerifyParams(sigma=-1)
     with pytest.raises(ValueError, match="highpass"):
         VerifyParams(highpass=4)
+    with pytest.raises(ValueError, match="normalise"):
+        VerifyParams(normalise="yes")
+    assert VerifyParams(normalise=True) != VerifyParams()
     assert VerifyParams() == VerifyParams()
     assert VerifyParams(window=9) != VerifyParams()
 
