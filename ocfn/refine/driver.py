@@ -660,7 +660,9 @@ def second_look(left: np.ndarray, right: np.ndarray, start: np.ndarray, disparit
     looked = pending & done
     out = disparity.copy()
     out[looked] = again[looked]
-    log.debug("second_look: %.1f %% of the %d px the first run left unrefined refined without "
-              "the pre-blur, %.3f s", 100.0 * np.count_nonzero(looked) / pending.sum(),
-              int(pending.sum()), time.perf_counter() - began)
+    if log.isEnabledFor(logging.DEBUG):
+        left_out = int(np.count_nonzero(pending))
+        log.debug("second_look: %.1f %% of the %d px the first run left unrefined refined "
+                  "without the pre-blur, %.3f s", 100.0 * np.count_nonzero(looked) / left_out,
+                  left_out, time.perf_counter() - began)
     return out, looked

@@ -34,6 +34,12 @@ def _run(*argv):
     return main(["depth", *map(str, argv)])
 
 
+def _rectified(folder):
+    """``ocfn depth`` arguments for the scene's rectified pair over its depth range."""
+    return ("--left", folder / "left.png", "--right", folder / "right.png",
+            "--calib", folder / "calibration.json", "--depth-range", "220,320")
+
+
 def test_frame_mode_writes_every_output(files, tmp_path, capsys):
     folder, truth = files
     out = tmp_path / "out"
@@ -150,8 +156,7 @@ def test_usage_errors(files, tmp_path, capsys):
 
 def test_on_reject_start_answers_more_and_says_how_many_are_refined(files, tmp_path):
     folder, _ = files
-    common = ("--left", folder / "left.png", "--right", folder / "right.png",
-              "--calib", folder / "calibration.json", "--depth-range", "220,320", "--mono", "none")
+    common = (*_rectified(folder), "--mono", "none")
     summaries = {}
     for mode in ("nan", "start"):
         out = tmp_path / mode
@@ -168,8 +173,7 @@ def test_on_reject_start_answers_more_and_says_how_many_are_refined(files, tmp_p
 
 def test_second_look_is_off_by_default_and_says_how_much_it_answered(files, tmp_path):
     folder, _ = files
-    common = ("--left", folder / "left.png", "--right", folder / "right.png",
-              "--calib", folder / "calibration.json", "--depth-range", "220,320", "--mono", "none")
+    common = (*_rectified(folder), "--mono", "none")
     assert _run(*common, "--out", tmp_path / "plain") == 0
     assert _run(*common, "--out", tmp_path / "looked", "--second-look") == 0
     plain = json.loads((tmp_path / "plain" / "summary.json").read_text())
@@ -185,9 +189,8 @@ def test_second_look_is_off_by_default_and_says_how_much_it_answered(files, tmp_
 
 
 def test_normalise_changes_the_pre_filter_of_both_stages(files, tmp_path):
-    folder, truth = files
-    common = ("--left", folder / "left.png", "--right", folder / "right.png",
-              "--calib", folder / "calibration.json", "--depth-range", "220,320", "--mono", "none")
+    folder, _ = files
+    common = (*_rectified(folder), "--mono", "none")
     assert _run(*common, "--out", tmp_path / "plain") == 0
     assert _run(*common, "--out", tmp_path / "equalised", "--normalise") == 0
     plain = read_pfm(tmp_path / "plain" / "disparity.pfm")
@@ -200,8 +203,7 @@ def test_normalise_changes_the_pre_filter_of_both_stages(files, tmp_path):
 
 def test_plane_fill_is_off_by_default_and_says_how_much_it_filled(files, tmp_path):
     folder, _ = files
-    common = ("--left", folder / "left.png", "--right", folder / "right.png",
-              "--calib", folder / "calibration.json", "--depth-range", "220,320")
+    common = _rectified(folder)
     summaries, depths = {}, {}
     for name, extra in (("off", ()), ("on", ("--plane-fill",))):
         out = tmp_path / name
