@@ -23,7 +23,8 @@ The sheet of the bundled scene lies 0.2 mm in front of its board, so a plane ove
 surfaces; two extra runs put the sheet flush with the board and are tabled apart.
 
     nice .venv/bin/python benchmarks/coverage.py [--quick] [--keep DIR] [--card-frames N]
-        [--sheet-frames 3] [--only cards|sweep|sheet] [--validation] [--json FILE]
+        [--sheet-frames 3] [--only cards|sweep|sheet] [--measure-on stereo|fused]
+        [--validation] [--json FILE]
 
 Targets: fraction with |E_n| ≤ 1 ≥ 0.9 (0.95 the aim), median U/|error| ≤ 3.
 """
@@ -210,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sheet-frames", type=int, default=1,
                         help="frames per inclined-sheet shot (the bundled recipe takes 1)")
     parser.add_argument("--only", choices=("cards", "sweep", "sheet"), help="one kind of run")
+    parser.add_argument("--measure-on", choices=("stereo", "fused"), default=None,
+                        help="the map every recipe measures on (default: each recipe's own)")
     parser.add_argument("--validation", action="store_true",
                         help="other seeds, textures, layouts and inclinations than the default "
                              "set (a check on runs the budgets were not looked at against)")
@@ -237,6 +240,9 @@ def main(argv: list[str] | None = None) -> int:
                      sheet_recipe(seed, angle, flush, args.sheet_frames)))
     if args.only:
         plan = [p for p in plan if p[0] == args.only]
+    if args.measure_on:
+        plan = [(kind, label, _set(text, "measure_on", f'"{args.measure_on}"'))
+                for kind, label, text in plan]
     rows: list[dict] = []
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="coverage-") as scratch:

@@ -17,7 +17,8 @@ For each it prints the step response's slope (k = 2), its residual RMS, the step
 the repeatability, measured on the recipe's map (``--measure-on fused`` for the fused one).
 Targets (issue 9): slope 1 ± 0.01 and residual RMS ≤ 2 µm on each print.
 
-Run: ``.venv/bin/python benchmarks/sweep_textures.py [--prints NAME ...] [--measure-on MAP]``
+Run: ``.venv/bin/python benchmarks/sweep_textures.py [--prints NAME ...] [--measure-on MAP]
+[--plane-fill]``
 (about 3–6 min per print on a 2-core machine).
 """
 
@@ -45,8 +46,10 @@ PRINTS = {
 }
 
 
-def variant(recipe_text: str, texture: str, measure_on: str | None) -> str:
-    """The recipe with the panel's texture replaced (and its ``measure_on``, if given)."""
+def variant(recipe_text: str, texture: str, measure_on: str | None,
+            plane_fill: bool = False) -> str:
+    """The recipe with the panel's texture replaced (its ``measure_on``, if given, and
+    ``[ocfn] plane_fill = true`` with ``plane_fill``)."""
     if "[rig.camera.vary]" in recipe_text:
         raise SystemExit("the recipe already has [rig.camera.vary]: not supported here")
     text = recipe_text.replace("[rig.stage]", f'[rig.camera.vary]\n"panel.texture" = {texture}\n\n'
@@ -58,6 +61,10 @@ def variant(recipe_text: str, texture: str, measure_on: str | None) -> str:
                 line = f'measure_on = "{measure_on}"'
             lines.append(line)
         text = "\n".join(lines) + "\n"
+    if plane_fill:
+        if "\n[ocfn]\n" not in text:
+            raise SystemExit("the recipe has no [ocfn] table to set plane_fill in")
+        text = text.replace("\n[ocfn]\n", "\n[ocfn]\nplane_fill = true\n", 1)
     return text
 
 
@@ -67,6 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--prints", nargs="*", choices=list(PRINTS), default=list(PRINTS))
     ap.add_argument("--measure-on", choices=("stereo", "fused"), default=None,
                     help="the map to measure on (default: the recipe's)")
+    ap.add_argument("--plane-fill", action="store_true",
+                    help="[ocfn] plane_fill = true: holes whose stereo rim is one plane take it")
     args = ap.parse_args(argv)
     from inspection.run_cli import run_recipe
 
@@ -76,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.prints:
             recipe = Path(tmp) / f"{args.recipe.stem}-{name}.toml"
-            recipe.write_text(variant(base, PRINTS[name], args.measure_on))
+            recipe.write_text(variant(base, PRINTS[name], args.measure_on, args.plane_fill))
             out = Path(tmp) / name
             out.mkdir()
             start = time.perf_counter()

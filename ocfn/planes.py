@@ -153,8 +153,8 @@ def _solve(design: np.ndarray, z: np.ndarray, weights: np.ndarray | None) -> np.
     return np.linalg.solve(weighted.T @ design, weighted.T @ z)
 
 
-def fit_plane(depth: np.ndarray, region: Any, *, P1: np.ndarray, robust: bool = False
-              ) -> PlaneFit:
+def fit_plane(depth: np.ndarray, region: Any, *, P1: np.ndarray, robust: bool = False,
+              scored: np.ndarray | None = None) -> PlaneFit:
     """Fit a plane to the 3D points of a region of a depth map.
 
     Parameters
@@ -167,6 +167,10 @@ def fit_plane(depth: np.ndarray, region: Any, *, P1: np.ndarray, robust: bool = 
         The rectified left projection (``DepthResult.P1``).
     robust : bool
         Huber-weighted IRLS; RMS and peak-to-valley then cover the inliers (3.5 robust sigmas).
+    scored : ndarray (H, W) bool, optional
+        For a robust fit, the pixels whose residuals set the robust scale (a fused map's
+        measured pixels; filled ones lie smoothly on the plane and would shrink it); all the
+        region's pixels when fewer than 16 of them are scored. Default: all.
 
     Returns
     -------
@@ -187,14 +191,20 @@ def fit_plane(depth: np.ndarray, region: Any, *, P1: np.ndarray, robust: bool = 
     coef = _solve(design, z - z0, None)
     keep = np.ones(z.size, dtype=bool)
     if robust:
+        judged = None if scored is None else np.asarray(scored, dtype=bool)[v, u]
+        if judged is not None and np.count_nonzero(judged) < 16:
+            judged = None
         # the weights are iterated on an even subsample of large regions (deterministic)
         step = max(1, int(np.ceil(z.size / _ROBUST_MAX_POINTS)))
         sub_design, sub_z = design[::step], (z - z0)[::step]
+        sub_judged = None if judged is None else judged[::step]
+        if sub_judged is not None and np.count_nonzero(sub_judged) < 16:
+            sub_judged = None
         coef = huber_irls(lambda weights: _solve(sub_design, sub_z, weights),
                           lambda c: sub_z - sub_design @ c, coef, iterations=_IRLS_ITERATIONS,
-                          centred=True, atol=1e-9, rtol=1e-7)
+                          centred=True, atol=1e-9, rtol=1e-7, scored=sub_judged)
         residual = (z - z0) - design @ coef
-        scale = mad_scale(residual, centred=True)
+        scale = mad_scale(residual if judged is None else residual[judged], centred=True)
         if scale > 0:
             keep = np.abs(residual) <= _INLIER_SIGMAS * scale
     c1, c2 = float(coef[1]), float(coef[2])

@@ -48,6 +48,7 @@ def huber_irls(
     atol: float = 0.0,
     floor: float = 0.0,
     k: float = HUBER_K,
+    scored: np.ndarray | None = None,
 ) -> np.ndarray:
     """Huber IRLS from the coefficients ``start`` (e.g. the ordinary least-squares fit).
 
@@ -67,6 +68,9 @@ def huber_irls(
         Converged once every ``|new - old| <= atol + rtol·max(|old|, floor)``.
     k : float
         Huber's constant, in robust standard deviations.
+    scored : ndarray of bool, optional
+        The points whose residuals set the robust scale (default: all); every point is
+        weighted by it.
 
     Returns
     -------
@@ -77,10 +81,11 @@ def huber_irls(
     for _ in range(iterations):
         r = residual(coef)
         size = np.abs(r)  # computed once for the scale and the weights
+        judged = r if scored is None else r[scored]
         if centred:
-            scale = _MAD_TO_SIGMA * float(np.median(np.abs(r - np.median(r))))
+            scale = _MAD_TO_SIGMA * float(np.median(np.abs(judged - np.median(judged))))
         else:
-            scale = _MAD_TO_SIGMA * float(np.median(size))
+            scale = _MAD_TO_SIGMA * float(np.median(size if scored is None else size[scored]))
         if scale <= 0:
             break
         weights = np.minimum(1.0, k * scale / np.maximum(size, 1e-300))  # huber_weights

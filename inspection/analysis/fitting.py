@@ -46,7 +46,8 @@ def crop_to_region(depth: np.ndarray, region, P1: np.ndarray):
 
 
 def trimmed_plane_fit(depth: np.ndarray, region, *, P1: np.ndarray, robust: bool = True,
-                      trim_sigma: float = 3.0, iterations: int = 4):
+                      trim_sigma: float = 3.0, iterations: int = 4,
+                      measured: np.ndarray | None = None):
     """A plane fit to the inliers of a region (trimmed least squares around the mode).
 
     Parameters
@@ -61,6 +62,11 @@ def trimmed_plane_fit(depth: np.ndarray, region, *, P1: np.ndarray, robust: bool
         0 turns trimming off (a single ``fit_plane``).
     iterations : int
         Most trimming rounds (stops early when the inlier set no longer changes).
+    measured : ndarray (H, W) bool, optional
+        On a fused map, the pixels that hold a measurement (a stereo depth): the robust sigmas
+        of the trimming and of the Huber weights are taken over them alone (over all pixels
+        when fewer than 16 are in the region), so that filled pixels, which lie smoothly on the
+        plane, do not tighten either until it drops the measurements. Default: every pixel.
 
     Returns
     -------
@@ -73,16 +79,26 @@ def trimmed_plane_fit(depth: np.ndarray, region, *, P1: np.ndarray, robust: bool
 
     if trim_sigma < 0:
         raise ValueError(f"trim_sigma must be >= 0, got {trim_sigma}")
-    depth, region, P1 = crop_to_region(np.asarray(depth), region, P1)
+    full = np.asarray(depth)
+    depth, region_in_crop, P1 = crop_to_region(full, region, P1)
     if trim_sigma == 0:
-        return fit_plane(depth, region, P1=P1, robust=robust)
-    mask = region_mask(depth.shape, region) & np.isfinite(depth)
+        scored_full = None if measured is None else crop_to_region(
+            np.asarray(measured, dtype=bool), region, P1)[0]
+        return fit_plane(depth, region_in_crop, P1=P1, robust=robust, scored=scored_full)
+    mask = region_mask(depth.shape, region_in_crop) & np.isfinite(depth)
     v, u = np.nonzero(mask)
     if u.size < 3:
         raise FrameError(f"region holds {u.size} measured pixels; a plane needs at least 3")
     z = depth[v, u].astype(np.float64)
-    median = float(np.median(z))
-    spread = max(1.4826 * float(np.median(np.abs(z - median))), 1e-3)
+    scored = np.ones(z.shape, dtype=bool)  # the pixels whose residuals set the trim's sigma
+    scored_map = None
+    if measured is not None:
+        scored_map = crop_to_region(np.asarray(measured, dtype=bool), region, P1)[0]
+        inside = scored_map[v, u]
+        if np.count_nonzero(inside) >= 16:
+            scored = inside
+    median = float(np.median(z[scored]))
+    spread = max(1.4826 * float(np.median(np.abs(z[scored] - median))), 1e-3)
     keep = np.abs(z - median) <= trim_sigma * spread
     x, y = back_project(u.astype(np.float64), v.astype(np.float64), z, P1)
     fit = None
@@ -91,16 +107,17 @@ def trimmed_plane_fit(depth: np.ndarray, region, *, P1: np.ndarray, robust: bool
             break
         use = np.zeros(depth.shape, dtype=bool)
         use[v[keep], u[keep]] = True
-        fit = fit_plane(depth, use, P1=P1, robust=robust)
+        fit = fit_plane(depth, use, P1=P1, robust=robust, scored=scored_map)
         c0, c1, c2 = fit.coefficients
         residual = z - (c0 + c1 * x + c2 * y)
-        sigma = max(1.4826 * float(np.median(np.abs(residual[keep]))), 1e-4)
+        judged = keep & scored if np.count_nonzero(keep & scored) >= 16 else keep
+        sigma = max(1.4826 * float(np.median(np.abs(residual[judged]))), 1e-4)
         new = np.abs(residual) <= trim_sigma * sigma
         if np.array_equal(new, keep):
             break
         keep = new
     if fit is None:
-        return fit_plane(depth, region, P1=P1, robust=robust)
+        return fit_plane(depth, region_in_crop, P1=P1, robust=robust, scored=scored_map)
     return fit
 
 

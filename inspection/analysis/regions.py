@@ -18,6 +18,7 @@ from inspection.analysis.fitting import find_layers, find_planes
 from inspection.analysis.sensitivity import (
     EDGE_ERODE_PX,
     edge_sensitivity,
+    measured_only,
     on_centre_ray,
     safe_fit,
     stereo_reference,
@@ -156,7 +157,10 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
         The stereo depth of each frame when ``maps`` are fused depths: each region's plane is
         fitted to it too and evaluated on the fused plane's centre ray (``stereo_depth_mm``),
         with the share of the region's pixels it has (``stereo_share``) — the budget's
-        method component (fusion against the stereo it rests on).
+        method component (fusion against the stereo it rests on). The fused fits' ``rms_um``,
+        ``ptv_um``, ``n_px``, ``sem_mm`` and noise are then over the measured pixels only
+        (:func:`~inspection.analysis.sensitivity.measured_only`): the filled ones shape the
+        plane but are not measurements.
 
     Returns
     -------
@@ -185,7 +189,14 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 row["mask_array"] = where
         else:
             row["bbox_px"] = [int(v) for v in where]
-        fits = [safe_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
+        measured = None if reference_maps is None else [np.isfinite(r) for r in reference_maps]
+        if measured is None:
+            fits = [safe_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
+        else:  # a fused map: the trim and the statistics from its measured pixels
+            fits = [safe_fit(depth, where, P1, robust, trim_sigma, m)
+                    for depth, m in zip(maps, measured, strict=True)]
+            fits = [None if f is None else measured_only(f, ref, where, P1)
+                    for f, ref in zip(fits, reference_maps, strict=True)]
         good = [f for f in fits if f is not None]
         if not good:
             row.update(_empty_fit())
@@ -197,17 +208,15 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                                     for f in fits],
                 "tilt_x_deg": float(np.mean([f.tilt_x_deg for f in good])),
                 "tilt_y_deg": float(np.mean([f.tilt_y_deg for f in good])),
-                "rms_um": float(np.mean([f.rms_um for f in good])),
-                "ptv_um": float(np.mean([f.ptv_um for f in good])),
+                "rms_um": _mean_or_none([f.rms_um for f in good]),
+                "ptv_um": _mean_or_none([f.ptv_um for f in good]),
                 "n_px": int(np.mean([f.n_px for f in good])),
-                "sem_mm": float(np.mean([f.rms_um for f in good]) / 1000.0
-                                / np.sqrt(max(np.mean([f.n_px for f in good])
-                                              / CORRELATED_PX, 1.0))),
+                "sem_mm": _sem_mm(good),
                 **noise_summary(good),
             })
         if good and trim_sigma > 0:
             row["trim_sensitivity_um"] = trim_sensitivity(maps, fits, where, P1, robust,
-                                                           trim_sigma)
+                                                           trim_sigma, measured)
         if good and isinstance(where, np.ndarray):
             row.update(edge_sensitivity(maps, fits, where, P1, robust, trim_sigma))
         if reference_maps is not None and good:
@@ -274,6 +283,21 @@ def _fixed_pattern(fits: list[Any], stats: list[dict[str, Any]]) -> dict[str, An
     um = pooled["noise_um"] ** 2 / pooled["n_eff"]
     return {"u_pattern_um": float(np.sqrt(max((F * um - u1) / (F - 1), 0.0))),
             "u_single_um": float(np.sqrt(u1))}
+
+
+def _mean_or_none(values: list[float]) -> float | None:
+    """The mean of the finite values; None when there is none."""
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.mean(finite)) if finite else None
+
+
+def _sem_mm(fits: list[Any]) -> float | None:
+    """A region's standard error from its residual RMS over n_px / CORRELATED_PX samples."""
+    rms_um = _mean_or_none([f.rms_um for f in fits])
+    if rms_um is None:
+        return None
+    return rms_um / 1000.0 / float(np.sqrt(max(np.mean([f.n_px for f in fits]) / CORRELATED_PX,
+                                                1.0)))
 
 
 def _empty_fit() -> dict[str, Any]:

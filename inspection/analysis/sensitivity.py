@@ -39,19 +39,22 @@ TRIM_FACTORS = (0.75, 1.5)
 
 
 def trim_sensitivity(maps: list[np.ndarray], fits: list[Any], where: Any, P1: np.ndarray,
-                      robust: bool, trim_sigma: float) -> float | None:
+                      robust: bool, trim_sigma: float,
+                      measured: list[np.ndarray] | None = None) -> float | None:
     """How far the centre depth moves when the trimming threshold changes, µm.
 
     The largest |change| of the first measured frame's centre depth, on the same centre ray,
     when ``trim_sigma`` is scaled by each of :data:`TRIM_FACTORS` (the threshold is a choice;
     with a one-sided tail of mismatches the trimmed plane's position depends on it).
+    ``measured``: each frame's measured pixels on a fused map, as the fits used them.
     """
-    for depth, fit in zip(maps, fits, strict=True):
+    for k, (depth, fit) in enumerate(zip(maps, fits, strict=True)):
         if fit is None:
             continue
         moves = []
         for factor in TRIM_FACTORS:
-            other = safe_fit(depth, where, P1, robust, trim_sigma * factor)
+            other = safe_fit(depth, where, P1, robust, trim_sigma * factor,
+                             None if measured is None else measured[k])
             if other is not None:
                 value = on_centre_ray(other, fit, where, P1)
                 if value is not None:
@@ -131,6 +134,31 @@ def used_pixels(fit: Any, where: Any, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
+def measured_only(fit: Any, reference: np.ndarray, where: Any, P1: np.ndarray) -> Any:
+    """A fused map's fit with its residual statistics restricted to the measured pixels.
+
+    A fused depth map holds measured pixels (those with a stereo depth, where the fusion's snap
+    keeps the stereo) and filled ones (eq. 8 in the holes, or a rim's plane). The filled pixels
+    shape the fitted plane, but they are smooth functions of the stereo around them, not
+    measurements: their residuals would shrink the region's noise, its RMS and peak to valley,
+    and swell its count of independent samples. The fit is kept as it is; ``residual_um`` is set
+    to NaN at the pixels where ``reference`` (the frame's stereo depth) has none, and ``rms_um``,
+    ``ptv_um`` and ``n_px`` are recomputed over what remains (NaN, NaN and 0 when nothing does).
+    """
+    from dataclasses import replace
+
+    from inspection.analysis.fitting import crop_to_region
+
+    crop, _, _ = crop_to_region(np.asarray(reference), where, P1)
+    residual = np.where(np.isfinite(crop), fit.residual_um, np.nan).astype(np.float32)
+    values = residual[np.isfinite(residual)].astype(np.float64)
+    if values.size == 0:
+        return replace(fit, residual_um=residual, rms_um=float("nan"), ptv_um=float("nan"),
+                       n_px=0)
+    return replace(fit, residual_um=residual, rms_um=float(np.sqrt(np.mean(values ** 2))),
+                   ptv_um=float(values.max() - values.min()), n_px=int(values.size))
+
+
 def stereo_reference(maps: list[np.ndarray], where: Any, P1: np.ndarray, robust: bool,
                trim_sigma: float, fit: Any) -> dict[str, Any]:
     """The stereo plane of a region on the measured plane's centre ray, and its pixel share."""
@@ -158,12 +186,13 @@ def shape_probe(where: Any) -> np.ndarray:
 
 
 def safe_fit(depth: np.ndarray, where: Any, P1: np.ndarray, robust: bool,
-             trim_sigma: float) -> Any:
+             trim_sigma: float, measured: np.ndarray | None = None) -> Any:
     """:func:`trimmed_plane_fit`, or None where the region cannot be fitted."""
     from ocfn.errors import OcfnError
 
     try:
-        return trimmed_plane_fit(depth, where, P1=P1, robust=robust, trim_sigma=trim_sigma)
+        return trimmed_plane_fit(depth, where, P1=P1, robust=robust, trim_sigma=trim_sigma,
+                                 measured=measured)
     except (OcfnError, ValueError):
         return None
 

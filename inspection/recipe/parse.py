@@ -90,15 +90,6 @@ def parse_recipe(text: str, *, source: str | Path = "<recipe>",
         stage_given = isinstance(rig_table, dict) and "stage" in rig_table  # checked in read_rig
         if kind == "stage_sweep" and rig is not None and rig.stage is None and not stage_given:
             check.problem("rig.stage", "a stage_sweep needs a [rig.stage] table with a url")
-    if (options is not None and options.plane_fill
-            and getattr(protocol, "measure_on", None) == "fused"):
-        table = PROTOCOL_TABLE.get(kind, kind)
-        check.problem(f"{table}.measure_on",
-                      "measuring on \"fused\" with [ocfn] plane_fill = true fits the planes to "
-                      "the filled holes, which are exact planes and not measurements (the fit "
-                      "keeps them and drops the noisy stereo, and U collapses); set measure_on = "
-                      "\"stereo\" (the planes are still found on the filled fused map)",
-                      expected="\"stereo\" with plane_fill", value="fused")
     # criteria depend on the kind: an unknown kind is one problem, not one per criterion too
     acceptance = read_acceptance(check, data, kind) if kind in KINDS else ()
     rule = read_decision_rule(check, data)

@@ -123,3 +123,31 @@ def test_the_pattern_the_same_on_every_frame_is_told_from_the_new_noise():
     assert none["u_pattern_um"] < 0.3 * none["u_single_um"]
     # one frame: nothing to tell apart
     assert "u_pattern_um" not in noise_summary([SimpleNamespace(residual_um=frames[0])])
+
+
+def test_a_fused_map_is_judged_on_its_measured_pixels():
+    """Half the card is measured (noise 50 µm), half filled exactly on the plane (a rim fill):
+    the fused fit's noise, RMS and pixel count are the measured pixels', and its trim keeps them,
+    where counting the filled pixels as measurements would drop the stereo and the noise."""
+    rng = np.random.default_rng(5)
+    mask = np.zeros((H, W), dtype=bool)
+    mask[40:160, 50:190] = True
+    plane = np.full((H, W), 250.0, dtype=np.float32)
+    stereo = (plane + rng.normal(0.0, 0.05, (H, W))).astype(np.float32)
+    stereo[rng.random((H, W)) < 0.5] = np.nan
+    fused = np.where(np.isfinite(stereo), stereo, plane).astype(np.float32)
+    region = [{"name": "card-J", "mask": mask}]
+    row = fit_regions([fused], region, P1=P1, robust=True, trim_sigma=2.0,
+                      reference_maps=[stereo])[0]
+    alone = fit_regions([stereo], region, P1=P1, robust=True, trim_sigma=2.0)[0]
+    naive = fit_regions([fused], region, P1=P1, robust=True, trim_sigma=2.0)[0]
+    measured = int(np.isfinite(stereo[mask]).sum())
+    # the trim keeps as many measured pixels as on the stereo alone (most of them)
+    assert row["n_px"] == pytest.approx(alone["n_px"], rel=0.01)
+    assert row["n_px"] > 0.9 * measured
+    assert row["noise_um"] == pytest.approx(alone["noise_um"], rel=0.02)
+    assert row["rms_um"] == pytest.approx(alone["rms_um"], rel=0.02)
+    assert row["stereo_share"] == pytest.approx(measured / mask.sum())
+    assert abs(row["depth_mm"] - 250.0) < 0.002
+    # the filled pixels counted as measurements: the trim keeps them alone, the noise vanishes
+    assert naive["noise_um"] < 0.01 * alone["noise_um"]

@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from inspection.analysis.regions import shot_regions
 from inspection.analysis.run import analyse
@@ -62,16 +61,11 @@ def test_the_sheet_recipe_fills_planar_holes_and_measures_on_stereo():
     assert recipe.protocol.measure_on == "stereo"
 
 
-def test_a_recipe_that_would_fit_planes_to_filled_holes_is_refused():
-    from inspection.errors import RecipeError
+def test_a_plane_filled_map_may_be_measured_on_fused():
     from inspection.recipe import parse_recipe
 
     path = ROOT / "recipes" / "textureless-paper.toml"
     text = path.read_text(encoding="utf-8").replace('measure_on = "stereo"',
                                                     'measure_on = "fused"')
-    with pytest.raises(RecipeError) as refused:
-        parse_recipe(text, source=path)
-    assert any("shot.measure_on" in p and "plane_fill" in p for p in refused.value.problems)
-    # without the key the default, "fused", is refused alike
-    with pytest.raises(RecipeError):
-        parse_recipe(text.replace('measure_on = "fused"\n', ""), source=path)
+    recipe = parse_recipe(text, source=path)  # its statistics come from the measured pixels
+    assert recipe.options.plane_fill is True and recipe.protocol.measure_on == "fused"
