@@ -76,9 +76,10 @@ def test_card_regions_use_the_margin_and_never_empty_a_card(rng):
 def test_card_recipe_within_a_tenth_of_a_percent_on_stereo_and_fused():
     """The bundled card recipe, full size: its margin is the stereo's reach from the method
     (``RefineParams.reach_px``, not the truth), and with it every card of one frame is within
-    0.1 % of its true depth on the stereo (0.25 % on the fused map, whose filled holes add
-    noise: 0.21 % on card J in this frame; the recipe's three frames give at most 0.07 %);
-    without it occluded cards are not."""
+    0.1 % of its true depth on the stereo. On the fused map, measured as the runner does (the
+    fit's robust scales from the measured pixels), this one frame gives 0.14 % (card 9; the
+    recipe's three frames give at most 0.08 %), against 0.16 % with the filled pixels in the
+    scales. Without the margin occluded cards are not within 0.1 % on the stereo."""
     from dataclasses import replace
     from pathlib import Path
 
@@ -97,18 +98,26 @@ def test_card_recipe_within_a_tenth_of_a_percent_on_stereo_and_fused():
         result = run_pipeline(capture.frame, calibration, recipe.options)
     truth = capture.truth
 
-    def errors_pct(margin, depth):
+    def errors_pct(margin, depth, reference=None):
         regions = shot_regions(result.depth, replace(spec, edge_margin_px=margin), P1=result.P1)
         rows = fit_regions([depth], regions, P1=result.P1, robust=spec.robust,
                            trim_sigma=spec.trim_sigma, truth_depth=truth.depth_mm,
-                           truth_labels=truth.labels, truth_names=dict(truth.label_names))
+                           truth_labels=truth.labels, truth_names=dict(truth.label_names),
+                           reference_maps=None if reference is None else [reference])
         return {r["label"]: 100.0 * (r["depth_mm"] - r["truth_depth_mm"]) / r["truth_depth_mm"]
                 for r in rows}
 
-    for depth, limit in ((result.measured_stereo_depth(), 0.1), (result.depth, 0.25)):
-        trimmed = errors_pct(spec.edge_margin_px, depth)
+    stereo = result.measured_stereo_depth()
+    worst = {}
+    for name, depth, reference, limit in (("stereo", stereo, None, 0.1),
+                                          ("fused", result.depth, stereo, 0.15),
+                                          ("naive", result.depth, None, 0.25)):
+        trimmed = errors_pct(spec.edge_margin_px, depth, reference)
         assert set(trimmed) == {"8", "9", "10", "J", "Q", "K"}
-        assert max(abs(e) for e in trimmed.values()) < limit, trimmed
+        worst[name] = max(abs(e) for e in trimmed.values())
+        assert worst[name] < limit, (name, trimmed)
+    # the fused map with its filled pixels in the fit's robust scales is worse
+    assert worst["fused"] < worst["naive"], worst
     untrimmed = errors_pct(0.0, result.measured_stereo_depth())  # the outlines' stereo in
     assert max(abs(e) for e in untrimmed.values()) > 0.1, untrimmed  # the masks: worse
 
