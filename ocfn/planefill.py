@@ -88,30 +88,47 @@ class PlaneFill:
 
 
 def _rim_plane(xs: np.ndarray, ys: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """Huber IRLS fit of ``1/Z = a·x + b·y + c`` over the rim (coordinates centred by caller)."""
+    """Huber IRLS fit of ``1/Z = a·x + b·y + c`` over the rim (coordinates centred by caller).
+
+    Each weighted least-squares step solves its 3 × 3 normal equations: the coordinates are
+    centred and at most a few hundred px, so they are well conditioned, and a few hundred holes
+    cost a few milliseconds instead of one SVD each.
+    """
     design = np.column_stack([xs, ys, np.ones_like(xs)])
     target = 1.0 / depth
 
     def solve(weights: np.ndarray) -> np.ndarray:
-        root = np.sqrt(weights)
-        return np.linalg.lstsq(design * root[:, None], target * root, rcond=None)[0]
+        weighted = design * weights[:, None]
+        return np.linalg.solve(weighted.T @ design, weighted.T @ target)
 
     return huber_irls(solve, lambda c: target - design @ c, solve(np.ones_like(target)),
                       iterations=8, centred=False, rtol=1e-9, floor=1e-12)
 
 
+def _group_medians(groups: np.ndarray, values: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each group's median, as ``np.median`` gives it, from one sort of all the values.
+
+    Returns the group ids, their sizes, their medians, and each value's group index into them.
+    """
+    order = np.lexsort((values, groups))
+    ordered_groups, ordered = groups[order], values[order]
+    starts = np.flatnonzero(np.r_[True, ordered_groups[1:] != ordered_groups[:-1]])
+    sizes = np.diff(np.r_[starts, ordered.size])
+    medians = 0.5 * (ordered[starts + (sizes - 1) // 2] + ordered[starts + sizes // 2])
+    index = np.empty(values.size, dtype=np.int64)
+    index[order] = np.repeat(np.arange(starts.size), sizes)
+    return ordered_groups[starts], sizes, medians, index
+
+
 def _within_cells(residual: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> float:
     """The robust scatter of the residuals about their own cell's median (:data:`CELL_PX`)."""
     key = (ys // CELL_PX) * (int(xs.max()) // CELL_PX + 1) + xs // CELL_PX
-    order = np.argsort(key, kind="stable")
-    key, values = key[order], residual[order]
-    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    sizes = np.diff(np.r_[starts, key.size])
-    deviations = [values[a:a + n] - np.median(values[a:a + n])
-                  for a, n in zip(starts, sizes, strict=True) if n >= MIN_CELL_PX]
-    if not deviations:
+    _, sizes, medians, index = _group_medians(key, residual)
+    counted = sizes[index] >= MIN_CELL_PX
+    if not counted.any():
         return 0.0
-    return mad_scale(np.concatenate(deviations), centred=False)
+    return mad_scale(residual[counted] - medians[index[counted]], centred=False)
 
 
 def rim_plane_fill(stereo_depth: np.ndarray, *, min_area_px: int = MIN_PLANE_FILL_PX,
@@ -163,10 +180,9 @@ def rim_plane_fill(stereo_depth: np.ndarray, *, min_area_px: int = MIN_PLANE_FIL
         scatter = mad_scale(residual, centred=False)
         sector = (np.floor((np.arctan2(ry - cy, rx - cx) + np.pi) / (2 * np.pi) * SECTORS)
                   .astype(np.int64) % SECTORS)
-        counts = np.bincount(sector, minlength=SECTORS)
-        medians = [float(np.median(residual[sector == k])) for k in range(SECTORS)
-                   if counts[k] >= MIN_SECTOR_PX]
-        if len(medians) < MIN_SECTORS or max(abs(m) for m in medians) > scatter:
+        _, counts, sector_medians, _ = _group_medians(sector, residual)
+        medians = sector_medians[counts >= MIN_SECTOR_PX]
+        if medians.size < MIN_SECTORS or float(np.abs(medians).max()) > scatter:
             continue
         within = _within_cells(residual, rx, ry)
         if not within > 0 or scatter > MAX_SCATTER_RATIO * within:
