@@ -172,7 +172,10 @@ def rim_plane_fill(stereo_depth: np.ndarray, *, min_area_px: int = MIN_PLANE_FIL
         cx, cy = float(centroids[label][0]) - x0, float(centroids[label][1]) - y0
         z = stereo_depth[y0:y1, x0:x1][rim].astype(np.float64)
         step = -(-rx.size // MAX_FIT_PX)
-        coef = _rim_plane(rx[::step] - cx, ry[::step] - cy, z[::step])
+        try:
+            coef = _rim_plane(rx[::step] - cx, ry[::step] - cy, z[::step])
+        except np.linalg.LinAlgError:  # a degenerate rim (all on one line) fixes no plane
+            continue
         inverse = coef[0] * (rx - cx) + coef[1] * (ry - cy) + coef[2]
         if np.any(inverse <= 0):
             continue

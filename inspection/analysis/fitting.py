@@ -79,24 +79,20 @@ def trimmed_plane_fit(depth: np.ndarray, region, *, P1: np.ndarray, robust: bool
 
     if trim_sigma < 0:
         raise ValueError(f"trim_sigma must be >= 0, got {trim_sigma}")
-    full = np.asarray(depth)
-    depth, region_in_crop, P1 = crop_to_region(full, region, P1)
+    # the measured pixels in the region's crop (the crop depends on the region alone)
+    scored_map = None if measured is None else crop_to_region(
+        np.asarray(measured, dtype=bool), region, P1)[0]
+    depth, region_in_crop, P1 = crop_to_region(np.asarray(depth), region, P1)
     if trim_sigma == 0:
-        scored_full = None if measured is None else crop_to_region(
-            np.asarray(measured, dtype=bool), region, P1)[0]
-        return fit_plane(depth, region_in_crop, P1=P1, robust=robust, scored=scored_full)
+        return fit_plane(depth, region_in_crop, P1=P1, robust=robust, scored=scored_map)
     mask = region_mask(depth.shape, region_in_crop) & np.isfinite(depth)
     v, u = np.nonzero(mask)
     if u.size < 3:
         raise FrameError(f"region holds {u.size} measured pixels; a plane needs at least 3")
     z = depth[v, u].astype(np.float64)
     scored = np.ones(z.shape, dtype=bool)  # the pixels whose residuals set the trim's sigma
-    scored_map = None
-    if measured is not None:
-        scored_map = crop_to_region(np.asarray(measured, dtype=bool), region, P1)[0]
-        inside = scored_map[v, u]
-        if np.count_nonzero(inside) >= 16:
-            scored = inside
+    if scored_map is not None and np.count_nonzero(scored_map[v, u]) >= 16:
+        scored = scored_map[v, u]
     median = float(np.median(z[scored]))
     spread = max(1.4826 * float(np.median(np.abs(z[scored] - median))), 1e-3)
     keep = np.abs(z - median) <= trim_sigma * spread

@@ -172,6 +172,8 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
     """
     from ocfn.measure import region_mask
 
+    # on a fused map, each frame's measured pixels: those with a stereo depth
+    measured = None if reference_maps is None else [np.isfinite(r) for r in reference_maps]
     rows = []
     for region in regions:
         where = region.get("mask") if region.get("mask") is not None else region.get("box")
@@ -189,7 +191,6 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
                 row["mask_array"] = where
         else:
             row["bbox_px"] = [int(v) for v in where]
-        measured = None if reference_maps is None else [np.isfinite(r) for r in reference_maps]
         if measured is None:
             fits = [safe_fit(depth, where, P1, robust, trim_sigma) for depth in maps]
         else:  # a fused map: the trim and the statistics from its measured pixels
