@@ -97,3 +97,16 @@ def test_fuse_fills_the_hole_with_the_plane_only_when_asked():
     assert np.abs(on.depth[inner] - _truth()[inner]).max() < 0.05
     assert np.abs(off.depth[inner] - _truth()[inner]).max() > 1.0
     np.testing.assert_array_equal(on.depth[~hole], off.depth[~hole])
+
+
+def test_group_medians_are_numpys_medians():
+    from ocfn.planefill import _group_medians
+
+    rng = np.random.default_rng(4)
+    groups = rng.integers(0, 9, 501)
+    values = rng.normal(0.0, 1.0, 501)
+    ids, sizes, medians, index = _group_medians(groups, values)
+    for k, g in enumerate(ids):
+        assert sizes[k] == np.count_nonzero(groups == g)
+        assert medians[k] == np.median(values[groups == g])  # exactly: odd and even sizes
+    assert np.array_equal(ids[index], groups)
