@@ -81,13 +81,16 @@ def _depth_cached(run: RunFolder, cache: dict, step: int) -> np.ndarray:
 
 
 def _measured_depth(run: RunFolder, cache: dict, stereo: dict, step: int) -> np.ndarray:
-    """The map the step's planes were measured on: its stereo depth for ``measure_on =
-    "stereo"`` (a fused map's filled pixels would draw as a flatness nothing measured)."""
-    if run.step(step).measure_on != "stereo":
-        return _depth_cached(run, cache, step)
+    """The measured pixels of the map the step's planes were fitted on: its stereo depth for
+    ``measure_on = "stereo"``; for ``"fused"`` the fused depth where the stereo answered. A
+    fused map's filled pixels would draw as a flatness nothing measured, and the analysis
+    leaves them out of a plane's RMS and peak to valley too
+    (``inspection.analysis.sensitivity.measured_only``)."""
     if step not in stereo:
         stereo[step] = run.read_depth(step, which="stereo_depth")
-    return stereo[step]
+    if run.step(step).measure_on == "stereo":
+        return stereo[step]
+    return np.where(np.isfinite(stereo[step]), _depth_cached(run, cache, step), np.nan)
 
 
 def deviation_maps(run: RunFolder, cache: dict) -> tuple[list[tuple[dict, DeviationMap]],

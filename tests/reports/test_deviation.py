@@ -134,8 +134,10 @@ def test_deviation_maps_are_drawn_on_the_map_the_step_was_measured_on(fresh_swee
         step["measure_on"] = "stereo"
     manifest_path.write_text(json.dumps(manifest))
     on_stereo, stereo_warnings = maps()
-    assert min(on_fused) > 0.9 and not fused_warnings
-    # the left column's regions have no stereo: named, not drawn from the fused map
-    assert len(on_stereo) + len(stereo_warnings) == len(on_fused)
+    # the left column's regions have no stereo: named, not drawn from the fused map's fill
+    assert stereo_warnings and on_stereo
     # the right column's regions reach past the middle: a third of them has no stereo
-    assert stereo_warnings and on_stereo and max(on_stereo) < 0.7
+    assert max(on_stereo) < 0.7
+    # measured on the fused map, the same pixels are drawn: the fused map's measured ones (the
+    # fixture's fused values differ from its stereo, so the refit's inliers differ a little)
+    assert on_fused == pytest.approx(on_stereo, abs=0.01) and fused_warnings == stereo_warnings

@@ -84,7 +84,8 @@ def test_sweep_report_images_pages_and_files(sweep_run):
     depth = np.asarray(cloud.points)[:, 2]
     assert len(depth) > 0.9 * 160 * 120 and np.median(depth) == pytest.approx(212.59, abs=0.01)
     deviation = o3d.io.read_point_cloud(str(clouds / "step0000_r0c0_deviation.ply"))
-    assert len(deviation.points) > 2000 and deviation.has_colors()
+    # the region's measured pixels (the fixture's stereo answers 65 % of them), not its fill
+    assert len(deviation.points) > 1500 and deviation.has_colors()
     assert not [p for p in sweep_run.rglob(".*") if p.is_file()]  # no temporary files
 
 
