@@ -1,5 +1,6 @@
 """``--refine NAME=VALUE`` and ``--verify NAME=VALUE``: one setting of the refinement or the
-match verification changed for a benchmark run, the same way in every benchmark that takes them.
+match verification changed for a benchmark run, the same way in every benchmark that takes them;
+and :func:`set_recipe_key`, one key of a bundled recipe's text changed for a variant run.
 
 A value is a Python literal (``highpass=9``, ``warp_step=None``, ``second_look=True``); an
 unknown name or a value the settings refuse stops the run with the message of the settings
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import re
 from typing import Any
 
 
@@ -43,3 +45,19 @@ def build(cls: type, items: list[str], what: str, **extra: Any) -> Any:
         return cls(**{**extra, **parse(items, what)})
     except (TypeError, ValueError) as exc:
         raise SystemExit(f"--{what}: {exc}") from None
+
+
+def set_recipe_key(text: str, key: str, value: str, *, table: str | None = None) -> str:
+    """Recipe text with its first ``key = ...`` line set to ``key = value``.
+
+    Without such a line, the key is added at the top of ``[table]`` when ``table`` is given;
+    otherwise (or without that table) the run stops with a message.
+    """
+    new, count = re.subn(rf"(?m)^{re.escape(key)}\s*=.*$", f"{key} = {value}", text, count=1)
+    if count:
+        return new
+    header = f"\n[{table}]\n"
+    if table is None or header not in text:
+        raise SystemExit(f"recipe has no {key!r}" + (f" and no [{table}] table"
+                                                     if table is not None else ""))
+    return text.replace(header, f"{header}{key} = {value}\n", 1)

@@ -44,32 +44,28 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_settings import set_recipe_key  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 CARD_Z = (220.0, 230.0, 240.0, 250.0, 260.0, 270.0)
 CARD_LABELS = ("8", "9", "10", "J", "Q", "K")
 
-
-def _set(text: str, key: str, value: str) -> str:
-    """Replace ``key = ...`` (the first one at the start of a line) in recipe text."""
-    new, count = re.subn(rf"(?m)^{re.escape(key)}\s*=.*$", f"{key} = {value}", text, count=1)
-    if not count:
-        raise SystemExit(f"recipe has no {key!r}")
-    return new
 
 
 def card_recipe(seed: int, shift_mm: float, frames: int | None = None) -> str:
     """The bundled card recipe with another sensor seed and layout (``frames``: None keeps the
     recipe's own)."""
     text = (ROOT / "recipes" / "card-depth.toml").read_text(encoding="utf-8")
-    text = _set(text, "seed", str(seed))
+    text = set_recipe_key(text, "seed", str(seed))
     if frames is not None:
-        text = _set(text, "frames", str(frames))
+        text = set_recipe_key(text, "frames", str(frames))
     if shift_mm:
         vary = "\n".join(f'"card-{label}.center_mm" = {_card_centre(label, shift_mm)}'
                          for label in CARD_LABELS)
         text = text.replace("[ocfn]", f"[rig.camera.vary]\n{vary}\n\n[ocfn]", 1)
         for label, z in zip(CARD_LABELS, CARD_Z, strict=True):
-            text = _set(text, f'"{label}"', f"{z + shift_mm:.1f}")
+            text = set_recipe_key(text, f'"{label}"', f"{z + shift_mm:.1f}")
     return text
 
 
@@ -82,18 +78,18 @@ def _card_centre(label: str, shift_mm: float) -> str:
 
 def sweep_recipe(texture_seed: int, step_um: float, count: int) -> str:
     text = (ROOT / "recipes" / "resolution-30um.toml").read_text(encoding="utf-8")
-    text = _set(text, "url", '"sim://?time_scale=1000"')
-    text = _set(text, "step_um", f"{step_um}")
-    text = _set(text, "count", str(count))
-    text = _set(text, "settle_s", "0.0")
+    text = set_recipe_key(text, "url", '"sim://?time_scale=1000"')
+    text = set_recipe_key(text, "step_um", f"{step_um}")
+    text = set_recipe_key(text, "count", str(count))
+    text = set_recipe_key(text, "settle_s", "0.0")
     text = text.replace("[ocfn]", f"[rig.camera.vary]\nseed = {texture_seed}\n\n[ocfn]", 1)
     return text
 
 
 def sheet_recipe(seed: int, angle_deg: float, flush: bool = False, frames: int = 1) -> str:
     text = (ROOT / "recipes" / "textureless-paper.toml").read_text(encoding="utf-8")
-    text = _set(text, "seed", str(seed))
-    text = _set(text, "frames", str(frames))
+    text = set_recipe_key(text, "seed", str(seed))
+    text = set_recipe_key(text, "frames", str(frames))
     vary = (f'"sheet.rotation_deg" = [0.0, {angle_deg}, 0.0]\n'
             f'"board.rotation_deg" = [0.0, {angle_deg}, 0.0]')
     if flush:  # the sheet 10 µm (not 200 µm) in front of the board: one surface, one truth
@@ -241,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.only:
         plan = [p for p in plan if p[0] == args.only]
     if args.measure_on:
-        plan = [(kind, label, _set(text, "measure_on", f'"{args.measure_on}"'))
+        plan = [(kind, label, set_recipe_key(text, "measure_on", f'"{args.measure_on}"'))
                 for kind, label, text in plan]
     rows: list[dict] = []
     started = time.perf_counter()

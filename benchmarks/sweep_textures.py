@@ -33,6 +33,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import bench_settings  # noqa: E402
 
 _CHESS = ('{ kind = "chessboard", cols = 14, rows = 14, square_mm = 4.0, margin_mm = 4.0, '
           'speckle = 0.22, speckle_mm = 0.2, texel_mm = %s }')
@@ -55,16 +58,9 @@ def variant(recipe_text: str, texture: str, measure_on: str | None,
     text = recipe_text.replace("[rig.stage]", f'[rig.camera.vary]\n"panel.texture" = {texture}\n\n'
                                "[rig.stage]", 1)
     if measure_on:
-        lines = []
-        for line in text.splitlines():
-            if line.strip().startswith("measure_on"):
-                line = f'measure_on = "{measure_on}"'
-            lines.append(line)
-        text = "\n".join(lines) + "\n"
-    if plane_fill:
-        if "\n[ocfn]\n" not in text:
-            raise SystemExit("the recipe has no [ocfn] table to set plane_fill in")
-        text = text.replace("\n[ocfn]\n", "\n[ocfn]\nplane_fill = true\n", 1)
+        text = bench_settings.set_recipe_key(text, "measure_on", f'"{measure_on}"')
+    if plane_fill:  # the bundled sweeps set it already; another recipe may not
+        text = bench_settings.set_recipe_key(text, "plane_fill", "true", table="ocfn")
     return text
 
 
