@@ -196,8 +196,8 @@ def fit_regions(maps: list[np.ndarray], regions: list[dict[str, Any]], *, P1: np
         else:  # a fused map: the trim and the statistics from its measured pixels
             fits = [safe_fit(depth, where, P1, robust, trim_sigma, m)
                     for depth, m in zip(maps, measured, strict=True)]
-            fits = [None if f is None else measured_only(f, ref, where, P1)
-                    for f, ref in zip(fits, reference_maps, strict=True)]
+            fits = [None if f is None else measured_only(f, m, where, P1)
+                    for f, m in zip(fits, measured, strict=True)]
         good = [f for f in fits if f is not None]
         if not good:
             row.update(_empty_fit())

@@ -134,7 +134,7 @@ def used_pixels(fit: Any, where: Any, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def measured_only(fit: Any, reference: np.ndarray, where: Any, P1: np.ndarray) -> Any:
+def measured_only(fit: Any, measured: np.ndarray, where: Any, P1: np.ndarray) -> Any:
     """A fused map's fit with its residual statistics restricted to the measured pixels.
 
     A fused depth map holds measured pixels (those with a stereo depth, where the fusion's snap
@@ -142,15 +142,16 @@ def measured_only(fit: Any, reference: np.ndarray, where: Any, P1: np.ndarray) -
     shape the fitted plane, but they are smooth functions of the stereo around them, not
     measurements: their residuals would shrink the region's noise, its RMS and peak to valley,
     and swell its count of independent samples. The fit is kept as it is; ``residual_um`` is set
-    to NaN at the pixels where ``reference`` (the frame's stereo depth) has none, and ``rms_um``,
-    ``ptv_um`` and ``n_px`` are recomputed over what remains (NaN, NaN and 0 when nothing does).
+    to NaN outside ``measured`` (H, W bool: where the frame's stereo depth is finite), and
+    ``rms_um``, ``ptv_um`` and ``n_px`` are recomputed over what remains (NaN, NaN and 0 when
+    nothing does).
     """
     from dataclasses import replace
 
     from inspection.analysis.fitting import crop_to_region
 
-    crop, _, _ = crop_to_region(np.asarray(reference), where, P1)
-    residual = np.where(np.isfinite(crop), fit.residual_um, np.nan).astype(np.float32)
+    crop, _, _ = crop_to_region(np.asarray(measured, dtype=bool), where, P1)
+    residual = np.where(crop, fit.residual_um, np.nan).astype(np.float32)
     values = residual[np.isfinite(residual)].astype(np.float64)
     if values.size == 0:
         return replace(fit, residual_um=residual, rms_um=float("nan"), ptv_um=float("nan"),

@@ -31,7 +31,7 @@ import numpy as np
 from ocfn.image import grey
 from ocfn.refine.driver import refine_disparity
 from ocfn.refine.params import RefineParams
-from ocfn.refine.prefilter import prefilter
+from ocfn.refine.prefilter import prepare
 from ocfn.stereo import DisparityRange, StereoParams, compute_disparity, prepare_pair
 
 __all__ = ["match_cost", "refine_with_slant_start", "stretched_start"]
@@ -166,11 +166,8 @@ def refine_with_slant_start(left: np.ndarray, right: np.ndarray, disparity: np.n
         NaN where neither start was refined.
     """
     if views is None:
-        views = (prefilter(left, sigma=params.sigma, highpass=params.highpass,
-                           normalise=params.normalise, name="left view"),
-                 prefilter(right, sigma=params.sigma, highpass=params.highpass,
-                           normalise=params.normalise,
-                           name="right view"))
+        views = (prepare(left, params, "left view", False),
+                 prepare(right, params, "right view", False))
     L, R = views
     first = refine_disparity(L, R, disparity, params, prefiltered=True, raw_right=right)
     start = stretched_start(left, right, search, stretch=stretch, tile=tile, params=stereo)
